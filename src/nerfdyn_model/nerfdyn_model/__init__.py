@@ -1,0 +1,1 @@
+"""nerfdyn_model: object encoder, compositional NeRF decoder, GNN dynamics, training, model_node."""

@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>nerfdyn_model</name>
+  <version>0.1.0</version>
+  <description>nerfdyn: object encoder, compositional NeRF decoder, GNN dynamics, training, model_node.</description>
+  <maintainer email="nerfdyn@example.com">nerfdyn developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>nerfdyn_perception</exec_depend>
+  <exec_depend>nerfdyn_sim</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

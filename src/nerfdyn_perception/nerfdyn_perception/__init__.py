@@ -1,0 +1,1 @@
+"""nerfdyn_perception: color-threshold object masks, calibration, multi-view synchronizer, mask_node."""

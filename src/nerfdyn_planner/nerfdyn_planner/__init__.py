@@ -1,0 +1,1 @@
+"""nerfdyn_planner: latent-space RRT, MPC, safety envelope, planner_node."""

@@ -1,0 +1,1 @@
+"""nerfdyn_sim: pybullet pushing cell, cameras, datagen, sim_node, record/replay tools."""
