@@ -52,7 +52,7 @@ demo: setup
 	$(ENV) && cd $(ROOT) && python tools/demo_record.py $(ARGS)
 
 datagen: setup
-	$(ENV) && cd $(ROOT) && datagen $(ARGS)
+	$(ENV) && cd $(ROOT) && ros2 run nerfdyn_sim datagen $(ARGS)
 
 clean:
 	rm -rf $(ROOT)/ros2_ws/build $(ROOT)/ros2_ws/install $(ROOT)/ros2_ws/log

@@ -1,0 +1,125 @@
+"""``replay BAG``: publish a recorded bag with its original timing (``--rate``, ``--loop``).
+
+Messages go out as recorded (serialized CDR), with their original header stamps, on QoS matching
+the live graph: images and camera_info best effort, the scene latched, everything else reliable.
+A damaged bag is replayed up to the damage, with a warning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+import rclpy.executors
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from nerfdyn_sim import messages as m
+from nerfdyn_sim.dataset import iter_messages, list_topics
+from nerfdyn_sim.ros_types import rclpy_message_class
+
+
+def qos_for(topic: str, msgtype: str) -> QoSProfile:
+    if msgtype in (m.IMAGE, m.CAMERA_INFO):
+        return qos_profile_sensor_data
+    if topic == m.SCENE_TOPIC:
+        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Replayer(Node):
+    def __init__(self, topics: list[str] | None) -> None:
+        super().__init__('nerfdyn_replay')
+        self._topics = set(topics) if topics else None
+        self._pubs = {}
+        self.counts: dict[str, int] = {}
+
+    def publisher_for(self, topic: str, msgtype: str):
+        """The topic's publisher (created on first use); ``None`` for a topic not selected."""
+        if self._topics is not None and topic not in self._topics:
+            return None
+        pub = self._pubs.get(topic)
+        if pub is None:
+            pub = self._pubs[topic] = self.create_publisher(rclpy_message_class(msgtype), topic,
+                                                            qos_for(topic, msgtype))
+            self.counts[topic] = 0
+        return pub
+
+    def publish(self, topic: str, msgtype: str, data: bytes) -> None:
+        pub = self.publisher_for(topic, msgtype)
+        if pub is not None:
+            pub.publish(data)
+            self.counts[topic] += 1
+
+
+def play_once(node: Replayer, bag: Path, rate: float, executor) -> list[str]:
+    """Publish the bag once in real time / ``rate``. Returns the problems met (damage)."""
+    problems: list[str] = []
+    start_wall, start_log = time.monotonic(), None
+    for msg in iter_messages(bag, problems):
+        if start_log is None:
+            start_log = msg.log_time_ns
+        due = start_wall + (msg.log_time_ns - start_log) / 1e9 / rate
+        while (wait := due - time.monotonic()) > 0:
+            executor.spin_once(timeout_sec=min(wait, 0.05))
+        node.publish(msg.topic, msg.msgtype, msg.data)
+    return problems
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='replay', description='Publish a rosbag2 MCAP bag with its original timing.')
+    p.add_argument('bag', help='bag directory (or a single .mcap file)')
+    p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1.0)')
+    p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='publish only these topics')
+    p.add_argument('--wait-subscribers', type=float, default=0.5,
+                   help='seconds to wait after creating publishers before playing (discovery; default 0.5)')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, ros_args = build_parser().parse_known_args(argv)
+    if args.rate <= 0:
+        print('replay: --rate must be > 0', file=sys.stderr)
+        return 2
+    bag = Path(args.bag)
+    if not bag.exists():
+        print(f'replay: {bag} does not exist', file=sys.stderr)
+        return 2
+    rclpy.init(args=ros_args)
+    node = Replayer(args.topics)
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    rc = 0
+    try:
+        # Create every publisher first so subscribers can discover them before the first message.
+        for topic, msgtype in list_topics(bag).items():
+            node.publisher_for(topic, msgtype)
+        end = time.monotonic() + args.wait_subscribers
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        while True:
+            problems = play_once(node, bag, args.rate, executor)
+            for p in problems:
+                node.get_logger().warn(f'bag damaged, replayed up to the damage: {p}')
+            if not args.loop:
+                break
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'replay: {exc}', file=sys.stderr)
+        rc = 1
+    finally:
+        print('replay: published ' + ', '.join(f'{t}: {n}' for t, n in node.counts.items()))
+        executor.remove_node(node)
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,177 @@
+"""``sim_node``: the pybullet cell standing in for the Panda and four cameras.
+
+Publishes what real drivers would (``/camN/image_raw`` rgb8, ``/camN/camera_info``), plus ground truth
+for evaluation (``/sim/object_poses``, ``/sim/pusher_pose``, ``/sim/scene``); executes validated
+``/pusher/cmd_pose`` commands; ``/sim/reset`` (std_srvs/Trigger) samples a new scene.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_srvs.srv import Trigger
+
+from nerfdyn_sim import messages as m
+from nerfdyn_sim.calibration import default_calibration_path, write_calibration
+from nerfdyn_sim.cameras import RigConfig
+from nerfdyn_sim.cell import CellConfig, PushingCell
+from nerfdyn_sim.cell_messages import camera_messages, ground_truth_messages, scene_message
+from nerfdyn_sim.commands import WRONG_FRAME, RejectionCounter
+from nerfdyn_sim.palette import MAX_OBJECTS
+from nerfdyn_sim.ros_types import rclpy_message_class
+
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _int_range(lo: int, hi: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        p = self._declare_parameters()
+        cell_cfg = CellConfig(show_panda=p['show_panda'])
+        self.cell = PushingCell(cell_cfg, RigConfig(width=p['image_width'], height=p['image_height']))
+        self.num_objects = p['num_objects']
+        self.seed = p['seed']
+        self.resets = 0
+        self.frames_published = 0
+        self.counter = RejectionCounter()
+
+        self._cell_publishers = {}
+        for topic in m.cell_topics([c.name for c in self.cell.cameras]):
+            if topic.name == m.CMD_POSE_TOPIC:
+                continue
+            if topic.name in (m.OBJECT_POSES_TOPIC, m.PUSHER_POSE_TOPIC) and not p['publish_ground_truth']:
+                continue
+            qos = {m.SENSOR: qos_profile_sensor_data, m.RELIABLE: RELIABLE_QOS, m.LATCHED: LATCHED_QOS}[topic.qos]
+            self._cell_publishers[topic.name] = self.create_publisher(rclpy_message_class(topic.msgtype), topic.name, qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command, RELIABLE_QOS)
+        self.create_service(Trigger, '/sim/reset', self._on_reset)
+
+        self.calibration_path = p['calibration_path'] or str(default_calibration_path())
+        write_calibration(self.calibration_path, self.cell.cameras)
+        self._reset_scene(self.seed)
+        self.create_timer(1.0 / p['rate_hz'], self._publish_frame)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(
+            f'cell ready: {self.num_objects} objects, seed {self.seed}, {len(self.cell.cameras)} cameras '
+            f'{p["image_width"]}x{p["image_height"]} at {p["rate_hz"]:.1f} Hz, Panda '
+            f'{"shown" if p["show_panda"] else "hidden"}; calibration written to {self.calibration_path}')
+
+    def _declare_parameters(self) -> dict:
+        specs = {
+            'rate_hz': (10.0, 'camera frame rate (Hz)',
+                        dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=120.0)])),
+            'image_width': (64, 'image width (pixels)', dict(integer_range=_int_range(8, 4096))),
+            'image_height': (64, 'image height (pixels)', dict(integer_range=_int_range(8, 4096))),
+            'num_objects': (4, 'boxes in the scene besides the pusher',
+                            dict(integer_range=_int_range(0, MAX_OBJECTS))),
+            'seed': (0, 'scene seed; /sim/reset k uses seed + k', {}),
+            'show_panda': (False, 'render the Franka Panda holding the pusher (about 20 ms per view)', {}),
+            'publish_ground_truth': (True, 'publish /sim/object_poses and /sim/pusher_pose', {}),
+            'calibration_path': ('', 'where to write the calibration YAML '
+                                     '(default $ROS_HOME/nerfdyn/calibration.yaml)', {}),
+        }
+        values = {}
+        for name, (default, doc, extra) in specs.items():
+            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
+            values[name] = self.declare_parameter(name, default, desc).value
+        return values
+
+    # -------------------------------------------------------------- callbacks
+    def _reset_scene(self, seed: int) -> None:
+        scene = self.cell.reset(seed, self.num_objects)
+        self._publish(*scene_message(scene, self.get_clock().now().nanoseconds))
+        names = ', '.join(o.name for o in scene.objects)
+        self.get_logger().info(f'new scene (seed {seed}): {names}; pusher at {np.round(scene.pusher.position, 3)}')
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.resets += 1
+        seed = self.seed + self.resets
+        try:
+            self._reset_scene(seed)
+        except RuntimeError as exc:
+            response.success, response.message = False, f'reset failed: {exc}'
+            self.get_logger().error(response.message)
+            return response
+        response.success = True
+        response.message = f'scene seed {seed} with {self.num_objects} objects'
+        return response
+
+    def _on_command(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        if msg.header.frame_id != m.WORLD_FRAME:
+            result_reason = WRONG_FRAME
+        else:
+            result_reason = self.cell.command_pusher((p.x, p.y, p.z)).reason
+        self.counter.record(result_reason)
+        if result_reason is not None:
+            self.get_logger().warn(
+                f'rejected pusher command ({result_reason}): ({p.x:.3f}, {p.y:.3f}, {p.z:.3f}) in frame '
+                f'{msg.header.frame_id!r}; last accepted {np.round(self.cell.pusher_target, 3)}; '
+                f'{self.counter.total_rejected} rejected so far', throttle_duration_sec=1.0)
+
+    def _publish_frame(self) -> None:
+        stamp = self.get_clock().now().nanoseconds
+        for topic, data in camera_messages(self.cell, self.cell.render(), stamp):
+            self._publish(topic, data)
+        for topic, data in ground_truth_messages(self.cell, stamp):
+            self._publish(topic, data)
+        self.frames_published += 1
+
+    def _publish(self, topic: str, data: bytes) -> None:
+        pub = self._cell_publishers.get(topic)
+        if pub is not None:
+            pub.publish(data)   # CDR bytes from nerfdyn_sim.messages: the same bytes datagen writes
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name='sim_node: pusher commands', hardware_id='pybullet')
+        rejected = self.counter.total_rejected
+        status.level = DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK
+        status.message = f'{rejected} commands rejected' if rejected else 'all commands accepted'
+        values = {**self.counter.summary(), 'frames_published': self.frames_published, 'resets': self.resets}
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+    def destroy_node(self) -> None:
+        self.cell.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except (InvalidParameterValueException, ValueError) as exc:
+        print(f'sim_node: bad parameter: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
