@@ -10,6 +10,8 @@ naming the file and what was readable, with those frames in ``error.partial``; o
 from __future__ import annotations
 
 import bisect
+import io
+import struct
 from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -17,8 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.opcode import Opcode
+from mcap.reader import breakup_chunk
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
+from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
 from nerfdyn_sim import messages as m
 from nerfdyn_sim.bag import SIDECAR
@@ -108,32 +112,65 @@ def mcap_files(bag: Path) -> list[Path]:
 
 def iter_messages(bag: Path, problems: list[str] | None = None) -> Iterator[RawMessage]:
     """Every message of the bag in file order. Damage ends the iteration with ``CorruptBagError``,
-    unless ``problems`` is given, in which case the problem is appended there and iteration stops."""
+    unless ``problems`` is given, in which case the problem is appended there and iteration stops.
+    Messages of a chunk cut short by the damage (a writer killed mid-chunk) are still yielded."""
     for path in mcap_files(bag):
         channels: dict[int, Channel] = {}
         schemas: dict[int, str] = {}
+        detail: list[str] = []
+        for rec in _mcap_records(path, detail):
+            if isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is not None and ch.schema_id in schemas:
+                    yield RawMessage(ch.topic, schemas[ch.schema_id], rec.log_time, rec.data)
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+        if detail:
+            if problems is None:
+                raise CorruptBagError(path, detail[0])
+            problems.append(detail[0])
+            return
+
+
+def _mcap_records(path: Path, detail: list[str]) -> Iterator[McapRecord]:
+    """The file's records with chunks expanded; on damage, what can be salvaged of the broken chunk,
+    and a description of the damage appended to ``detail``."""
+    with open(path, 'rb') as f:
+        good_end = 0
         complete = False
         try:
-            with open(path, 'rb') as f:
-                for rec in StreamReader(f, validate_crcs=True).records:
-                    if isinstance(rec, Message):
-                        ch = channels[rec.channel_id]
-                        yield RawMessage(ch.topic, schemas[ch.schema_id], rec.log_time, rec.data)
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                    elif isinstance(rec, Schema):
-                        schemas[rec.id] = rec.name
-                    elif isinstance(rec, Footer):
-                        complete = True
-        except Exception as exc:  # noqa: BLE001 - any decoder failure means damage at this point
-            detail = f'{path.name} is damaged ({type(exc).__name__}: {exc})'
-        else:
-            detail = None if complete else f'{path.name} is truncated (no MCAP footer)'
-        if detail is not None:
-            if problems is None:
-                raise CorruptBagError(path, detail)
-            problems.append(detail)
+            for rec in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
+                if isinstance(rec, Chunk):
+                    yield from breakup_chunk(rec, validate_crc=True)  # a list: all or nothing
+                else:
+                    yield rec
+                good_end = f.tell()
+                complete = complete or isinstance(rec, Footer)
+        except Exception as exc:
+            detail.append(f'{path.name} is damaged at byte {good_end} ({type(exc).__name__}: {exc})')
+            f.seek(max(good_end, MAGIC_SIZE))
+            yield from _salvage_chunk(f.read())
             return
+        if not complete:
+            detail.append(f'{path.name} is truncated (no MCAP footer)')
+
+
+def _salvage_chunk(tail: bytes) -> Iterator[McapRecord]:
+    """Records of an uncompressed chunk that starts ``tail`` and is cut short (or corrupt) somewhere."""
+    if len(tail) < 45 or tail[0] != Opcode.CHUNK:
+        return
+    pos = 1 + 8 + 8 + 8 + 8 + 4   # opcode, record length, start/end time, uncompressed size, crc
+    (n,) = struct.unpack_from('<I', tail, pos)
+    compression = tail[pos + 4: pos + 4 + n]
+    pos += 4 + n + 8               # compression string, records length
+    if compression:
+        return                     # a compressed chunk cannot be read in part
+    try:
+        yield from StreamReader(io.BytesIO(tail[pos:]), skip_magic=True).records
+    except Exception:
+        return
 
 
 def list_topics(bag: Path) -> dict[str, str]:
@@ -151,7 +188,7 @@ def list_topics(bag: Path) -> dict[str, str]:
                         topics[rec.topic] = schemas.get(rec.schema_id, '')
                     elif isinstance(rec, Schema):
                         schemas[rec.id] = rec.name
-        except Exception:  # noqa: BLE001 - damage: keep what was declared
+        except Exception:
             pass
     return {t: ty for t, ty in topics.items() if ty}
 
@@ -180,7 +217,7 @@ def load_episode(bag: str | Path, strict: bool = True, slop_s: float = 0.02) -> 
         counts[raw.topic] += 1
         try:
             msg = m.deserialize(raw.data, raw.msgtype)
-        except Exception as exc:  # noqa: BLE001 - one undecodable message must not sink the bag
+        except Exception as exc:
             problems.append(f'{raw.topic}: undecodable {raw.msgtype} message ({exc})')
             continue
         if raw.msgtype == m.IMAGE:
