@@ -7,6 +7,7 @@ to that group (SIGKILL only if it ignores SIGINT).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -112,10 +113,8 @@ class RosGraph:
     def stop_all(self) -> None:
         for p in reversed(self.procs):
             if p.running():
-                try:
+                with contextlib.suppress(AssertionError):
                     p.stop()
-                except AssertionError:
-                    pass
 
 
 class GraphClient:

@@ -270,7 +270,7 @@ class PushingCell:
         target = np.array([position[0], position[1], self.config.push_height], dtype=np.float64)
         start = self._pusher_target.copy()
         dist = float(np.linalg.norm(target[:2] - start[:2]))
-        n = max(1, int(math.ceil(dist / (self.config.push_speed * self.config.time_step))))
+        n = max(1, math.ceil(dist / (self.config.push_speed * self.config.time_step)))
         cid = self._client
         for k in range(1, n + 1):
             pivot = start + (target - start) * (k / n)

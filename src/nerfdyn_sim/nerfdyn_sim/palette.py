@@ -35,7 +35,7 @@ class PaletteColor:
     @property
     def opencv_hue(self) -> int:
         """The hue on OpenCV's 0..179 scale (uint8 HSV images)."""
-        return int(round(self.hue_deg / 2.0)) % 180
+        return round(self.hue_deg / 2.0) % 180
 
 
 def _color(name: str, hue_deg: float) -> PaletteColor:

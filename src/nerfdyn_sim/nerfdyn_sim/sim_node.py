@@ -57,7 +57,8 @@ class SimNode(Node):
             if topic.name in (m.OBJECT_POSES_TOPIC, m.PUSHER_POSE_TOPIC) and not p['publish_ground_truth']:
                 continue
             qos = {m.SENSOR: qos_profile_sensor_data, m.RELIABLE: RELIABLE_QOS, m.LATCHED: LATCHED_QOS}[topic.qos]
-            self._cell_publishers[topic.name] = self.create_publisher(rclpy_message_class(topic.msgtype), topic.name, qos)
+            msg_class = rclpy_message_class(topic.msgtype)
+            self._cell_publishers[topic.name] = self.create_publisher(msg_class, topic.name, qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
         self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command, RELIABLE_QOS)
         self.create_service(Trigger, '/sim/reset', self._on_reset)

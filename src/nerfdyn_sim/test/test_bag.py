@@ -138,5 +138,5 @@ def test_garbage_in_the_middle_is_reported(dataset, tmp_path):
 
 
 def test_missing_bag_and_empty_directory(tmp_path):
-    with pytest.raises(FileNotFoundError, match='no .mcap'):
+    with pytest.raises(FileNotFoundError, match=r'no \.mcap'):
         load_episode(tmp_path)

@@ -35,7 +35,8 @@ def test_projection_matches_gl_matrices_up_to_the_tiny_renderer_offset(size):
             uv, depth = cam.project(point[None])
             assert depth[0] > 0
             # K puts the principal point half a pixel right of and half a pixel above the GL center.
-            np.testing.assert_allclose(uv[0] - _gl_pixel(cam, rig, point), [0.5, -0.5], atol=1e-4)  # GL matrices are float32
+            # (GL matrices are float32, hence the tolerance.)
+            np.testing.assert_allclose(uv[0] - _gl_pixel(cam, rig, point), [0.5, -0.5], atol=1e-4)
 
 
 def test_rig_is_four_side_views_that_see_the_workspace():

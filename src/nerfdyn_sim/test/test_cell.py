@@ -21,7 +21,8 @@ def test_scenes_are_valid_and_draw_colors_from_the_whole_palette():
         assert len(set(names)) == 4 and PUSHER_COLOR.name not in names
         seen.update(names)
         for o in scene.objects:
-            assert cfg.box_half_extent_range[0] * 2 <= min(o.size[:2]) <= max(o.size[:2]) <= cfg.box_half_extent_range[1] * 2
+            lo, hi = (2 * h for h in cfg.box_half_extent_range)
+            assert lo <= min(o.size[:2]) <= max(o.size[:2]) <= hi
             assert abs(o.position[0]) + _footprint_radius(o) <= 0.2 and abs(o.position[1]) + _footprint_radius(o) <= 0.2
         everything = [*scene.objects, scene.pusher]
         for i, a in enumerate(everything):
@@ -97,7 +98,7 @@ def test_rejected_commands_move_nothing(command, reason):
 def test_panda_follows_the_pusher_and_can_be_hidden():
     with PushingCell(CellConfig(show_panda=True), RigConfig(width=48, height=48)) as cell:
         cell.reset(3, 2)
-        images, seg = cell.render(segmentation=True)
+        _, seg = cell.render(segmentation=True)
         assert (seg == -1).any(), 'the Panda is visible in at least one view'
         target = cell.pusher_target + [0.02, 0.0, 0.0]
         assert cell.command_pusher(target).accepted
