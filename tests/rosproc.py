@@ -52,13 +52,13 @@ class Proc:
     def running(self) -> bool:
         return self.popen.poll() is None
 
-    def signal(self, sig: int) -> None:
+    def send_signal(self, sig: int) -> None:
         if self.running():
             os.killpg(self.popen.pid, sig)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
         """Send ``sig`` to the process group and wait; SIGKILL after ``timeout``. Returns the exit code."""
-        self.signal(sig)
+        self.send_signal(sig)
         try:
             return self.popen.wait(timeout)
         except subprocess.TimeoutExpired:

@@ -39,6 +39,8 @@ class Recorder(Node):
     def __init__(self, bag: BagWriter, topics: list[TopicSpec]) -> None:
         super().__init__('nerfdyn_record')
         self.bag = bag
+        self._started = time.monotonic()
+        self._silent = True
         for t in topics:
             self.create_subscription(rclpy_message_class(t.msgtype), t.name, self._callback(t.name), _QOS[t.qos],
                                      raw=True)
@@ -46,6 +48,9 @@ class Recorder(Node):
     def _callback(self, topic: str):
         def write(data: bytes) -> None:
             self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+            if self._silent:   # discovery can take a few seconds: say when data starts flowing
+                self._silent = False
+                print(f'record: first message ({topic}) after {time.monotonic() - self._started:.2f} s', flush=True)
         return write
 
 

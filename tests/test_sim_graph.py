@@ -1,0 +1,155 @@
+"""sim_node, record and replay as real processes over DDS (isolated domain, loopback only)."""
+
+import math
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from mcap.reader import make_reader
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from nerfdyn_sim.datagen import DatagenConfig, generate
+from nerfdyn_sim.dataset import load_episode
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RATE_HZ = 10.0
+
+
+def _start_sim(graph, *params):
+    args = ['--ros-args', '-p', f'rate_hz:={RATE_HZ}', *[a for p in params for a in ('-p', p)]]
+    sim = graph.start('nerfdyn_sim', 'sim_node', *args)
+    graph.wait_for_log(sim, 'cell ready')
+    return sim
+
+
+def _bag_counts(bag):
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: 0 for c in reader.connections}
+        for conn, _, _ in reader.messages():
+            counts[conn.topic] += 1
+    return counts
+
+
+def _printed_counts(log):
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r'^\s+(/\S+)\s+(\d+)$', log, re.M)}
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_record_sim_node_for_three_seconds(ros_graph, stop_signal):
+    sim = _start_sim(ros_graph)
+    cal = ros_graph.ros_home / 'nerfdyn' / 'calibration.yaml'
+    assert cal.is_file() and len(yaml.safe_load(cal.read_text())['cameras']) == 4
+    bag = ros_graph.tmp / 'rec'
+    rec = ros_graph.start('nerfdyn_sim', 'record', '--out', str(bag))
+    ros_graph.wait_for_log(rec, 'record: first message')   # DDS discovery takes up to ~3 s
+    time.sleep(3.0)
+    assert rec.stop(stop_signal) == 0
+    assert sim.running()
+    log = rec.log()
+    print(log)   # the per-topic counts, for the record
+    counts = _bag_counts(bag)
+    assert _printed_counts(log) == counts, 'the printed counts are what the bag holds'
+    for cam in range(4):
+        n = counts[f'/cam{cam}/image_raw']
+        assert 0.7 * RATE_HZ * 3 <= n <= 1.2 * RATE_HZ * 3 + 2, f'cam{cam}: {n} images in 3 s at {RATE_HZ} Hz'
+        assert counts[f'/cam{cam}/camera_info'] == pytest.approx(n, abs=2)
+    assert counts['/sim/scene'] == 1
+    with open(next(bag.glob('*.mcap')), 'rb') as f:   # the mcap library opens it too
+        assert make_reader(f).get_summary().statistics.message_count == sum(counts.values())
+    ep = load_episode(bag)
+    assert len(ep.frames) >= counts['/cam0/image_raw'] - 2 and not ep.problems
+    assert ep.frames[0].object_names and ep.frames[0].pusher_name == 'red'
+
+
+def test_rejected_commands_are_counted_and_never_executed(ros_graph, graph_client):
+    _start_sim(ros_graph, 'seed:=4')
+    node = graph_client.node
+    pusher, diag = [], []
+    node.create_subscription(PoseStamped, '/sim/pusher_pose', pusher.append, RELIABLE)
+    node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, RELIABLE)
+    cmd_pub = node.create_publisher(PoseStamped, '/pusher/cmd_pose', RELIABLE)
+    graph_client.spin_until(lambda: pusher and cmd_pub.get_subscription_count() > 0, 15, 'sim_node')
+    start = pusher[-1].pose.position
+    x0, y0, z0 = start.x, start.y, 0.045
+
+    def send(x, y, z, frame='world'):
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+        msg.pose.orientation.w = 1.0
+        cmd_pub.publish(msg)
+        graph_client.spin_for(0.3)
+
+    send(math.nan, y0, z0)
+    send(x0, math.inf, z0)
+    send(0.5, 0.0, z0)                  # outside the workspace
+    send(x0 + 0.05, y0, z0)             # more than one step
+    send(x0, y0, 0.2)                   # off the push height
+    send(x0, y0, z0, frame='map')       # wrong frame
+    graph_client.spin_for(0.5)
+    p = pusher[-1].pose.position
+    assert np.hypot(p.x - x0, p.y - y0) < 1e-3, 'no rejected command may move the pusher'
+    dx = 0.015 if x0 < 0 else -0.015
+    send(x0 + dx, y0, z0)               # a valid step
+    graph_client.spin_until(lambda: abs(pusher[-1].pose.position.x - (x0 + dx)) < 2e-3, 5, 'the valid step')
+
+    def counts():
+        if not diag:
+            return {}
+        return {kv.key: kv.value for kv in diag[-1].status[0].values}
+
+    graph_client.spin_until(lambda: counts().get('accepted') == '1', 5, 'diagnostics with the accepted step')
+    c = counts()
+    assert (c['non_finite'], c['outside_workspace'], c['step_too_long'], c['off_push_height'],
+            c['wrong_frame']) == ('2', '1', '1', '1', '1')
+    assert diag[-1].status[0].level == DiagnosticStatus.WARN
+
+
+def test_reset_service_samples_a_new_scene(ros_graph, graph_client):
+    _start_sim(ros_graph, 'seed:=3', 'num_objects:=2')
+    node = graph_client.node
+    scenes = []
+    node.create_subscription(String, '/sim/scene', lambda m: scenes.append(yaml.safe_load(m.data)), LATCHED)
+    graph_client.spin_until(lambda: scenes, 15, 'the latched scene')
+    assert scenes[0]['seed'] == 3 and len(scenes[0]['objects']) == 2
+    client = node.create_client(Trigger, '/sim/reset')
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(Trigger.Request())
+    graph_client.spin_until(future.done, 10, 'the reset response')
+    assert future.result().success and 'seed 4' in future.result().message
+    graph_client.spin_until(lambda: len(scenes) >= 2, 5, 'the new scene')
+    assert scenes[-1]['seed'] == 4 and scenes[-1]['objects'] != scenes[0]['objects']
+
+
+def test_replay_publishes_a_bag_with_its_timing(ros_graph, graph_client, tmp_path):
+    generate(DatagenConfig(out=str(tmp_path / 'data'), num_objects=2, episodes=1, seed=1, width=32, height=32,
+                           max_steps=8), progress=False)
+    bag = tmp_path / 'data' / 'episode_00000'
+    expected = load_episode(bag)
+    node = graph_client.node
+    images = []
+    node.create_subscription(Image, '/cam2/image_raw', lambda m: images.append((time.monotonic(), m)),
+                             qos_profile_sensor_data)
+    replay = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--rate', '2.0', '--wait-subscribers', '1.5')
+    graph_client.spin_until(lambda: len(images) >= len(expected.frames) or not replay.running(), 30, 'replay')
+    graph_client.spin_for(0.3)
+    assert replay.popen.wait(10) == 0, replay.log()
+    assert len(images) == len(expected.frames)
+    got = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in images]
+    assert got == [f.stamp_ns for f in expected.frames], 'original header stamps'
+    np.testing.assert_array_equal(np.frombuffer(bytes(images[3][1].data), np.uint8).reshape(32, 32, 3),
+                                  expected.frames[3].images[2])
+    span = images[-1][0] - images[0][0]
+    bag_span = (expected.frames[-1].stamp_ns - expected.frames[0].stamp_ns) / 1e9
+    assert span == pytest.approx(bag_span / 2.0, rel=0.25), 'rate 2.0 plays twice as fast'
