@@ -36,7 +36,7 @@ build: $(BUILD_STAMP)
 
 $(BUILD_STAMP): $(STAMP) $(PKG_FILES)
 	$(ENV) --no-workspace && cd $(ROOT)/ros2_ws && \
-	  colcon build --symlink-install --base-paths ../src --event-handlers console_cohesion- summary+
+	  colcon build --symlink-install --event-handlers console_cohesion- summary+
 	@touch $(BUILD_STAMP)
 
 test: setup

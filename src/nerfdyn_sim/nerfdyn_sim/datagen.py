@@ -32,7 +32,7 @@ from nerfdyn_sim.cell_messages import (
     palette_object_table,
     scene_message,
 )
-from nerfdyn_sim.commands import validate_command
+from nerfdyn_sim.commands import CommandLimits, validate_command
 from nerfdyn_sim.messages import cell_topics
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000   # fixed start time: same seed, same bag bytes
@@ -68,6 +68,31 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
+def heuristic_push(rng: np.random.Generator, pusher: np.ndarray, objects_xy: np.ndarray, target: int,
+                   limits: CommandLimits, noise: float) -> tuple[np.ndarray | None, int]:
+    """One step of the paper's data-collection heuristic.
+
+    Args:
+        pusher: (3,) the pusher's current commanded position.
+        objects_xy: (N, 2) object positions; ``target`` indexes the object being pushed toward.
+    Returns:
+        the next command (``None`` if no valid step was found) and the (possibly new) target.
+    """
+    for _attempt in range(20):
+        if target < 0 or len(objects_xy) == 0:
+            break
+        direction = objects_xy[target] - pusher[:2]
+        direction /= max(np.linalg.norm(direction), 1e-9)
+        direction += rng.normal(0.0, noise, size=2)
+        direction /= max(np.linalg.norm(direction), 1e-9)
+        candidate = np.array(pusher, dtype=np.float64)
+        candidate[:2] += limits.max_step * direction
+        if validate_command(candidate, pusher, limits) is None:
+            return candidate, target
+        target = int(rng.integers(len(objects_xy)))   # the push would leave X: new target
+    return None, target
+
+
 def _write_frame(bag: BagWriter, cell: PushingCell, stamp_ns: int) -> None:
     for topic, data in camera_messages(cell, cell.render(), stamp_ns) + ground_truth_messages(cell, stamp_ns):
         bag.write(topic, stamp_ns, data)
@@ -97,21 +122,8 @@ def run_episode(cell: PushingCell, cfg: DatagenConfig, index: int) -> EpisodeRes
         _write_frame(bag, cell, stamp)
         target = int(rng.integers(cfg.num_objects)) if cfg.num_objects else -1
         for _ in range(cfg.max_steps):
-            start = cell.pusher_target
-            command = None
-            for _attempt in range(20):
-                if target < 0:
-                    break
-                direction = cell.object_poses()[target, :2] - start[:2]
-                direction /= max(np.linalg.norm(direction), 1e-9)
-                direction += rng.normal(0.0, cfg.direction_noise, size=2)
-                direction /= max(np.linalg.norm(direction), 1e-9)
-                candidate = start.copy()
-                candidate[:2] += limits.max_step * direction
-                if validate_command(candidate, start, limits) is None:
-                    command = candidate
-                    break
-                target = int(rng.integers(cfg.num_objects))   # the push would leave X: new target
+            command, target = heuristic_push(rng, cell.pusher_target, cell.object_poses()[:, :2], target, limits,
+                                             cfg.direction_noise)
             if command is None:
                 ended_by = 'stuck'
                 break
