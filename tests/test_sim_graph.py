@@ -141,7 +141,8 @@ def test_replay_publishes_a_bag_with_its_timing(ros_graph, graph_client, tmp_pat
     images = []
     node.create_subscription(Image, '/cam2/image_raw', lambda m: images.append((time.monotonic(), m)),
                              qos_profile_sensor_data)
-    replay = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--rate', '2.0', '--wait-subscribers', '1.5')
+    replay = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--rate', '2.0', '--wait-for-subscriber', '20',
+                             '--delay', '0.5')
     graph_client.spin_until(lambda: len(images) >= len(expected.frames) or not replay.running(), 30, 'replay')
     graph_client.spin_for(0.3)
     assert replay.popen.wait(10) == 0, replay.log()

@@ -48,6 +48,9 @@ class Replayer(Node):
             self.counts[topic] = 0
         return pub
 
+    def has_subscribers(self) -> bool:
+        return any(pub.get_subscription_count() > 0 for pub in self._pubs.values())
+
     def publish(self, topic: str, msgtype: str, data: bytes) -> None:
         pub = self.publisher_for(topic, msgtype)
         if pub is not None:
@@ -75,8 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1.0)')
     p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
     p.add_argument('--topics', nargs='+', metavar='TOPIC', help='publish only these topics')
-    p.add_argument('--wait-subscribers', type=float, default=0.5,
-                   help='seconds to wait after creating publishers before playing (discovery; default 0.5)')
+    p.add_argument('--delay', type=float, default=0.5,
+                   help='seconds between creating the publishers and playing (discovery; default 0.5)')
+    p.add_argument('--wait-for-subscriber', type=float, default=0.0, metavar='TIMEOUT',
+                   help='before playing, wait up to TIMEOUT s until some node subscribes to a bag topic')
     return p
 
 
@@ -98,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
         # Create every publisher first so subscribers can discover them before the first message.
         for topic, msgtype in list_topics(bag).items():
             node.publisher_for(topic, msgtype)
-        end = time.monotonic() + args.wait_subscribers
-        while time.monotonic() < end:
+        start = time.monotonic()
+        while time.monotonic() < start + args.wait_for_subscriber and not node.has_subscribers():
+            executor.spin_once(timeout_sec=0.05)
+        while time.monotonic() < start + args.delay:
             executor.spin_once(timeout_sec=0.05)
         while True:
             problems = play_once(node, bag, args.rate, executor)
