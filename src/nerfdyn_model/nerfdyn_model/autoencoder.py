@@ -1,0 +1,113 @@
+"""The compositional NeRF autoencoder: Ω encodes objects, the composed NeRFs render them back."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from nerfdyn_model.config import AutoencoderConfig
+from nerfdyn_model.encoder import ObjectEncoder, ObjectState
+from nerfdyn_model.field import ConditionalNeRF
+from nerfdyn_model.geometry import pixel_rays
+from nerfdyn_model.renderer import RenderOutput, object_densities, render_rays
+
+
+@dataclass
+class TrainingSample:
+    """One training step's input: a scene seen by V views, a target view and rays in it.
+
+    Attributes:
+        images: (V, 3, H, W) float in [0, 1]; labels: (V, H, W) long; projections: (V, 3, 4).
+        object_labels: (m,) labels of the objects to encode (pusher included).
+        encoder_views: (V',) indices of the views the encoder sees.
+        ray_views: (R,) the view each ray belongs to.
+        pixels: (R, 2) ray pixels (column, row) in the dilated union masks of their views.
+        target_rgb: (R, 3) I ∘ M_tot at those pixels.
+    """
+
+    images: Tensor
+    labels: Tensor
+    projections: Tensor
+    object_labels: Tensor
+    encoder_views: Tensor
+    ray_views: Tensor
+    pixels: Tensor
+    target_rgb: Tensor
+
+    def to(self, device) -> TrainingSample:
+        moved = {k: (v.to(device) if isinstance(v, Tensor) else v) for k, v in self.__dict__.items()}
+        return TrainingSample(**moved)
+
+
+class CompositionalAutoencoder(nn.Module):
+    def __init__(self, cfg: AutoencoderConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = ObjectEncoder(cfg)
+        self.nerf = ConditionalNeRF(cfg)
+
+    # ----------------------------------------------------------------- encode
+    def encode(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor) -> ObjectState:
+        """Ω: (V, 3, H, W) images, (V, H, W) labels, (V, 3, 4) cameras, (m,) object labels → state."""
+        return self.encoder(images, labels, projections, object_labels)
+
+    # ----------------------------------------------------------------- decode
+    def render_pixels(self, state: ObjectState, projection: Tensor, pixels: Tensor, jitter: bool = False,
+                      dense: bool = False) -> RenderOutput:
+        """Render pixels (R, 2) of one camera (3, 4)."""
+        origins, dirs = pixel_rays(projection, pixels)
+        return render_rays(self.nerf, self.cfg, state, origins, dirs, jitter=jitter, dense=dense)
+
+    def render_view_pixels(self, state: ObjectState, projections: Tensor, ray_views: Tensor, pixels: Tensor,
+                           jitter: bool = False, dense: bool = False) -> RenderOutput:
+        """Render pixels (R, 2) of several cameras (V, 3, 4); ``ray_views`` (R,) says whose."""
+        origins, dirs = pixels.new_zeros(len(pixels), 3), pixels.new_zeros(len(pixels), 3)
+        for v in ray_views.unique().tolist():
+            sel = ray_views == v
+            o, d = pixel_rays(projections[v], pixels[sel])
+            origins[sel], dirs[sel] = o, d
+        return render_rays(self.nerf, self.cfg, state, origins, dirs, jitter=jitter, dense=dense)
+
+    @torch.no_grad()
+    def render_image(self, state: ObjectState, projection: Tensor, width: int, height: int,
+                     chunk: int = 8192) -> Tensor:
+        """(H, W, 3) rendering of the state from a camera (black background)."""
+        rows, cols = torch.meshgrid(torch.arange(height), torch.arange(width), indexing='ij')
+        pixels = torch.stack([cols.reshape(-1), rows.reshape(-1)], dim=1).to(projection.device)
+        out = [self.render_pixels(state, projection, pixels[i:i + chunk]).rgb for i in range(0, len(pixels), chunk)]
+        return torch.cat(out).reshape(height, width, 3)
+
+    def densities(self, state: ObjectState, points: Tensor) -> Tensor:
+        """(m, P) σ_j at world points (P, 3)."""
+        return object_densities(self.nerf, self.cfg, state, points)[0]
+
+    @torch.no_grad()
+    def occupancy(self, state: ObjectState) -> Tensor:
+        """(m, D, H, W) bool occupancy grids [σ(X_h, z_j) > κ]."""
+        pts = self.encoder.grid_points.reshape(-1, 3)
+        return (self.densities(state, pts) > self.cfg.density_threshold).reshape(-1, *self.cfg.grid)
+
+    @torch.no_grad()
+    def centers_of_mass(self, state: ObjectState) -> Tensor:
+        """(m, 3) x_com(z_j): mean of the voxel centers where σ > κ (NaN for an empty grid)."""
+        occ = self.occupancy(state).reshape(len(state.latents), -1).float()
+        pts = self.encoder.grid_points.reshape(-1, 3)
+        return (occ @ pts) / occ.sum(1, keepdim=True)
+
+    # ----------------------------------------------------------------- train
+    def forward(self, sample: TrainingSample, dense: bool = False) -> tuple[Tensor, Tensor]:
+        """The reconstruction loss of one sample: mean squared error over its rays, and the rendered rgb."""
+        v = sample.encoder_views
+        state = self.encode(sample.images[v], sample.labels[v], sample.projections[v], sample.object_labels)
+        out = self.render_view_pixels(state, sample.projections, sample.ray_views, sample.pixels,
+                                      jitter=self.training, dense=dense)
+        return ((out.rgb - sample.target_rgb) ** 2).mean(), out.rgb
+
+
+def psnr(mse: float) -> float:
+    """PSNR in dB of a mean squared error on [0, 1] images."""
+    import math
+
+    return float('inf') if mse <= 0 else -10.0 * math.log10(mse)

@@ -1,0 +1,87 @@
+"""Checkpoints: weights and config together, loaded without unpickling arbitrary objects."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from nerfdyn_model.autoencoder import CompositionalAutoencoder
+from nerfdyn_model.config import AutoencoderConfig
+
+FORMAT = 'nerfdyn-autoencoder'
+VERSION = 1
+PACKAGE_MODELS = Path(__file__).resolve().parent.parent / 'models'
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def default_checkpoint() -> Path:
+    """The shipped autoencoder: ``models/default/autoencoder.pt`` of the nerfdyn_model package."""
+    candidates = [PACKAGE_MODELS / 'default' / 'autoencoder.pt']
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory('nerfdyn_model')) / 'models' / 'default' / 'autoencoder.pt')
+    except (ImportError, LookupError, ValueError):
+        pass
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise CheckpointError(f'no shipped checkpoint found (looked in {", ".join(map(str, candidates))})')
+
+
+def save_checkpoint(path: str | os.PathLike, model: CompositionalAutoencoder, extra: dict | None = None) -> Path:
+    """Write atomically: weights, config and ``extra`` (plain numbers/strings only)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {'format': FORMAT, 'version': VERSION, 'config': model.cfg.to_dict(),
+               'state_dict': {k: v.detach().cpu() for k, v in model.state_dict().items()}, 'extra': extra or {}}
+    tmp = path.with_suffix(path.suffix + '.tmp')
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = None,
+                    map_location='cpu') -> tuple[CompositionalAutoencoder, dict]:
+    """Load a checkpoint (``torch.load(weights_only=True)``: no arbitrary code).
+
+    Raises:
+        CheckpointError naming the file and the mismatch: not a nerfdyn checkpoint, unknown config
+        fields, a config other than ``expect``, or weights whose names or shapes disagree with the config.
+    """
+    path = Path(path)
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f'{path}: no such checkpoint') from None
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt or unsafe files
+        raise CheckpointError(f'{path}: not a loadable checkpoint ({type(exc).__name__}: {exc})') from None
+    if not isinstance(payload, dict) or payload.get('format') != FORMAT:
+        raise CheckpointError(f'{path}: not a {FORMAT} checkpoint')
+    if payload.get('version') != VERSION:
+        raise CheckpointError(f'{path}: checkpoint version {payload.get("version")}, this nerfdyn reads {VERSION}')
+    try:
+        cfg = AutoencoderConfig.from_dict(payload['config'])
+    except (ValueError, TypeError) as exc:
+        raise CheckpointError(f'{path}: bad config: {exc}') from None
+    if expect is not None and cfg != expect:
+        diff = {k: (v, getattr(expect, k)) for k, v in cfg.to_dict().items()
+                if v != expect.to_dict()[k]}
+        raise CheckpointError(f'{path}: config differs from the expected one (checkpoint, expected): {diff}')
+    model = CompositionalAutoencoder(cfg)
+    own = model.state_dict()
+    state = payload['state_dict']
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = {k: (tuple(state[k].shape), tuple(own[k].shape)) for k in set(own) & set(state)
+              if state[k].shape != own[k].shape}
+    if missing or unexpected or shapes:
+        raise CheckpointError(f'{path}: weights do not match config {cfg.name!r}: missing {missing[:5]}, '
+                              f'unexpected {unexpected[:5]}, shape (checkpoint, model) {shapes}')
+    model.load_state_dict(state)
+    return model, payload.get('extra', {})

@@ -1,0 +1,86 @@
+"""Model configurations: the paper's sizes (``paper``) and a faster CPU default (``cpu``)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+
+@dataclass(frozen=True)
+class AutoencoderConfig:
+    """Encoder Ω, conditional NeRF f and renderer settings (meters, pixels).
+
+    The workspace box X and its voxel grid X_h (``grid`` = (D, H, W) voxels along z, y, x) are the
+    same for every object. ``nerf_input='object_relative'`` feeds the NeRF x minus the object's
+    visual-hull center (a departure from the paper, DESIGN.md §8); ``'absolute'`` is the paper's.
+    ``mask_channel`` adds the fraction of views whose mask contains a voxel as one more Φ input channel.
+    ``hull_culling`` multiplies each object's density by the indicator of its visual-hull box (the
+    renderer then only evaluates the NeRF inside it).
+    """
+
+    name: str = 'cpu'
+    image_size: tuple[int, int] = (64, 64)            # (W, H) the model sees; inputs are resized
+    workspace_min: tuple[float, float, float] = (-0.2, -0.2, 0.0)
+    workspace_max: tuple[float, float, float] = (0.2, 0.2, 0.1)
+    grid: tuple[int, int, int] = (8, 32, 32)
+    # encoder E
+    coord_features: int = 32
+    encoder_hidden: tuple[int, ...] = (128, 128)
+    feature_dim: int = 32                              # n_o (paper 64)
+    # volume encoder Φ
+    phi_channels: tuple[int, int, int] = (16, 32, 64)
+    phi_strides: tuple[int, int, int] = (1, 2, 2)
+    phi_dense: tuple[int, ...] = (300, 300, 300)
+    latent_dim: int = 64                               # k
+    mask_channel: bool = True
+    # NeRF f
+    nerf_lift: int = 64
+    nerf_hidden: tuple[int, ...] = (256, 256, 256)
+    positional_frequencies: int = 4
+    nerf_input: str = 'object_relative'
+    # rendering and training
+    samples_per_ray: int = 32
+    rays_per_step: int = 1024
+    target_views_per_step: int = 2                     # views whose rays share one encoding
+    mask_dilation: int = 2                             # pixels added around the union mask
+    hull_culling: bool = True
+    hull_min_views: int = 2
+    bf16: bool = False                                 # AVX2-only CPUs emulate bf16: 10x slower here
+    density_threshold: float = 2.0                     # κ: occupancy = [σ > κ]
+    learning_rate: float = 5e-4
+    holdout_view_probability: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.nerf_input not in ('absolute', 'object_relative'):
+            raise ValueError(f"nerf_input must be 'absolute' or 'object_relative', got {self.nerf_input!r}")
+        if len(self.grid) != 3 or min(self.grid) < 4:
+            raise ValueError(f'grid must be 3 sizes >= 4, got {self.grid}')
+        if self.samples_per_ray < 2 or self.rays_per_step < 1:
+            raise ValueError('samples_per_ray >= 2 and rays_per_step >= 1 required')
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> AutoencoderConfig:
+        known = {f.name for f in fields(AutoencoderConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f'unknown autoencoder config fields {unknown} (this nerfdyn knows {sorted(known)})')
+        typed = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return AutoencoderConfig(**typed)
+
+
+PAPER = AutoencoderConfig(
+    name='paper', grid=(10, 40, 40), feature_dim=64, phi_channels=(128, 128, 128), nerf_hidden=(300, 300, 300),
+    positional_frequencies=0, nerf_input='absolute', mask_channel=False, hull_culling=False, bf16=False,
+    holdout_view_probability=0.0, target_views_per_step=1,
+)
+CPU = AutoencoderConfig()
+CONFIGS = {'paper': PAPER, 'cpu': CPU}
+
+
+def named_config(name: str, **overrides) -> AutoencoderConfig:
+    """``paper`` or ``cpu``, with field overrides (e.g. ``rays_per_step=256``)."""
+    if name not in CONFIGS:
+        raise ValueError(f'unknown config {name!r}; choose from {sorted(CONFIGS)}')
+    return replace(CONFIGS[name], **overrides)

@@ -1,0 +1,148 @@
+"""Training data: cell bags → model-resolution frames with color-threshold masks.
+
+Masks come from the perception color thresholds (as on the real cell), never from simulator
+segmentation. Frames from any camera size are resized to the config's ``image_size`` and their
+camera matrices scaled with them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from nerfdyn_model.autoencoder import TrainingSample
+from nerfdyn_model.config import AutoencoderConfig
+from nerfdyn_perception.masks import Masker, ObjectTable, load_object_table
+from nerfdyn_sim.dataset import Frame, load_episode
+
+
+@dataclass
+class SceneFrame:
+    """One observation at model resolution.
+
+    Attributes:
+        images: (V, H, W, 3) uint8 RGB; labels: (V, H, W) uint8 (object-table labels).
+        projections: (V, 3, 4) float32.
+        object_labels: labels of the objects seen (>= ``min_pixels`` in some view), pusher included.
+        gt_centers: (m, 3) ground-truth centers of those objects (NaN where unknown), for evaluation.
+        source: ``bag:frame_index``; num_objects: boxes in the scene (pusher excluded).
+    """
+
+    images: np.ndarray
+    labels: np.ndarray
+    projections: np.ndarray
+    object_labels: list[int]
+    gt_centers: np.ndarray
+    source: str
+    num_objects: int
+
+
+def resize_frame(frame: Frame, size: tuple[int, int], masker: Masker) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Images, color-threshold labels and camera matrices at ``size`` = (W, H)."""
+    W, H = size
+    labels = masker.labels(frame.images)
+    h0, w0 = frame.images.shape[1:3]
+    if (w0, h0) == (W, H):
+        return frame.images, labels, frame.projections.astype(np.float32)
+    images = np.stack([cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA) for im in frame.images])
+    labels = np.stack([cv2.resize(lab, (W, H), interpolation=cv2.INTER_NEAREST) for lab in labels])
+    sx, sy = W / w0, H / h0
+    S = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+    return images, labels, (S @ frame.projections).astype(np.float32)
+
+
+def scene_frames(bag: str | Path, cfg: AutoencoderConfig, masker: Masker, every: int = 1,
+                 min_pixels: int = 3) -> list[SceneFrame]:
+    """The frames of one bag (every ``every``-th), ready for the model."""
+    episode = load_episode(bag)
+    table: ObjectTable = masker.table
+    out = []
+    for idx, frame in enumerate(episode.frames[::every]):
+        images, labels, projections = resize_frame(frame, cfg.image_size, masker)
+        counts = np.array([np.bincount(lab.reshape(-1), minlength=table.num_labels + 1) for lab in labels])
+        seen = [k for k in range(1, table.num_labels + 1) if counts[:, k].max() >= min_pixels]
+        centers = np.full((len(seen), 3), np.nan)
+        for i, k in enumerate(seen):
+            name = table.names[k - 1]
+            if frame.pusher_name == name and frame.pusher_pose is not None:
+                centers[i] = frame.pusher_pose[:3]
+            elif name in frame.object_names and frame.object_poses is not None:
+                centers[i] = frame.object_poses[frame.object_names.index(name), :3]
+        out.append(SceneFrame(images, labels, projections, seen, centers, f'{bag}:{idx * every}',
+                              len(frame.object_names)))
+    return out
+
+
+def load_scene_frames(bags: list[Path], cfg: AutoencoderConfig, every: int = 1, table_path: str | None = None,
+                      progress: bool = True) -> list[SceneFrame]:
+    masker = Masker(load_object_table(table_path))
+    frames: list[SceneFrame] = []
+    for bag in tqdm(bags, desc='loading bags', unit='bag', disable=not progress):
+        frames += scene_frames(bag, cfg, masker, every)
+    return frames
+
+
+def find_bags(paths: list[str]) -> list[Path]:
+    """Bag directories named directly or found (``metadata.yaml`` or ``*.mcap``) under the given folders."""
+    bags: list[Path] = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise FileNotFoundError(f'{p} does not exist')
+        if (p / 'metadata.yaml').is_file() or any(p.glob('*.mcap')):
+            bags.append(p)
+        else:
+            bags += sorted({m.parent for m in p.rglob('*.mcap')})
+    if not bags:
+        raise FileNotFoundError(f'no bags under {", ".join(paths)}')
+    return bags
+
+
+def dilate(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """(H, W) bool mask grown by ``pixels`` (square kernel)."""
+    if pixels <= 0:
+        return mask
+    kernel = np.ones((2 * pixels + 1, 2 * pixels + 1), np.uint8)
+    return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+
+
+def target_and_mask(frame: SceneFrame, view: int, cfg: AutoencoderConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The training target I ∘ M_tot (H, W, 3) float in [0, 1] and the dilated union mask (H, W) bool."""
+    union = np.isin(frame.labels[view], frame.object_labels)
+    target = frame.images[view].astype(np.float32) / 255.0 * union[..., None]
+    return target, dilate(union, cfg.mask_dilation)
+
+
+def training_sample(frame: SceneFrame, cfg: AutoencoderConfig, rng: np.random.Generator) -> TrainingSample:
+    """Rays sampled in the dilated union masks of ``target_views_per_step`` random views (one encoding
+    serves them all). With probability ``holdout_view_probability`` the encoder does not see the
+    first target view, so the model also learns to render views it was not given."""
+    V = frame.images.shape[0]
+    targets = rng.choice(V, size=min(cfg.target_views_per_step, V), replace=False).tolist()
+    holdout = rng.random() < cfg.holdout_view_probability
+    views = [v for v in range(V) if not (holdout and v == targets[0])]
+    per_view = []
+    for v in targets:
+        target, mask = target_and_mask(frame, v, cfg)
+        rows, cols = np.nonzero(mask)
+        per_view.append((v, rows, cols, target[rows, cols]))
+    total = sum(len(r) for _, r, _, _ in per_view)
+    pick = rng.choice(total, size=min(cfg.rays_per_step, total), replace=False)
+    ray_views = np.concatenate([np.full(len(r), v) for v, r, _, _ in per_view])[pick]
+    rows = np.concatenate([r for _, r, _, _ in per_view])[pick]
+    cols = np.concatenate([c for _, _, c, _ in per_view])[pick]
+    rgb = np.concatenate([t for _, _, _, t in per_view])[pick]
+    return TrainingSample(
+        images=torch.from_numpy(frame.images).permute(0, 3, 1, 2).float() / 255.0,
+        labels=torch.from_numpy(frame.labels.astype(np.int64)),
+        projections=torch.from_numpy(frame.projections),
+        object_labels=torch.tensor(frame.object_labels, dtype=torch.long),
+        encoder_views=torch.tensor(views, dtype=torch.long),
+        ray_views=torch.from_numpy(ray_views.astype(np.int64)),
+        pixels=torch.from_numpy(np.stack([cols, rows], 1).astype(np.float32)),
+        target_rgb=torch.from_numpy(rgb.astype(np.float32)),
+    )

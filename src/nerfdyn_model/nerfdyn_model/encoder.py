@@ -1,0 +1,184 @@
+"""The implicit object encoder Ω (paper Sec. 3.1): E, the object feature function y_j and Φ.
+
+E(I^i, K^i(x)) does not depend on the object, only the view masks select which views count for
+y_j; so E is evaluated once per view and point, and every object's y_j is a masked mean of the same
+features — the paper's formula, computed once instead of once per object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from nerfdyn_model.config import AutoencoderConfig
+from nerfdyn_model.geometry import inverse_transform_points, project, quaternion_to_matrix, voxel_centers
+
+
+def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or last_activation:
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+@dataclass
+class ViewSamples:
+    """What the views see at N points.
+
+    Attributes:
+        features: (V, N, n_o) E(I^i, K^i(x)).
+        labels: (V, N) long: the label image at the projection (-1 outside the image or behind).
+    """
+
+    features: Tensor
+    labels: Tensor
+
+
+class FeatureEncoder(nn.Module):
+    """E: bilinear RGB at (u, v) ⊕ MLP_32(u, v, d) → MLP → n_o."""
+
+    def __init__(self, cfg: AutoencoderConfig):
+        super().__init__()
+        self.coord = mlp([3, cfg.coord_features], last_activation=True)
+        self.head = mlp([3 + cfg.coord_features, *cfg.encoder_hidden, cfg.feature_dim])
+
+    def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor) -> ViewSamples:
+        """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); points (N, 3)."""
+        V, _, H, W = images.shape
+        uv, depth = project(points, projections)                                    # (V, N, 2), (V, N)
+        norm = torch.stack([(uv[..., 0] + 0.5) / W * 2 - 1, (uv[..., 1] + 0.5) / H * 2 - 1], dim=-1)
+        rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
+                            align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
+        coords = torch.cat([norm, depth.unsqueeze(-1)], dim=-1)
+        feats = self.head(torch.cat([rgb, self.coord(coords)], dim=-1))
+        col, row = uv[..., 0].round().long(), uv[..., 1].round().long()
+        inside = (depth > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        flat = (row.clamp(0, H - 1) * W + col.clamp(0, W - 1))
+        lab = torch.gather(labels.reshape(V, -1), 1, flat)
+        return ViewSamples(feats, torch.where(inside, lab, torch.full_like(lab, -1)))
+
+
+def object_features(samples: ViewSamples, object_labels: Tensor) -> tuple[Tensor, Tensor]:
+    """y_j at the sampled points for every object j (mean of E over the views whose mask holds x).
+
+    Args:
+        object_labels: (m,) the objects' labels in the label images.
+    Returns:
+        y: (m, N, n_o) (0 where no view sees the object); fraction: (m, N) share of views that do.
+    """
+    hits = (samples.labels.unsqueeze(0) == object_labels.view(-1, 1, 1)).to(samples.features.dtype)  # (m, V, N)
+    count = hits.sum(dim=1)                                                                           # (m, N)
+    # A broadcast sum over views: einsum's bmm path here costs ~10x more, forward and backward.
+    y = (hits.unsqueeze(-1) * samples.features.unsqueeze(0)).sum(1) / count.clamp(min=1).unsqueeze(-1)
+    return y, count / samples.labels.shape[0]
+
+
+class VolumeEncoder(nn.Module):
+    """Φ: 3 Conv3d (kernel 3) with the configured strides, flatten, dense layers → z ∈ R^k."""
+
+    def __init__(self, cfg: AutoencoderConfig):
+        super().__init__()
+        in_ch = cfg.feature_dim + (1 if cfg.mask_channel else 0)
+        convs: list[nn.Module] = []
+        size = list(cfg.grid)
+        for ch, stride in zip(cfg.phi_channels, cfg.phi_strides, strict=True):
+            convs += [nn.Conv3d(in_ch, ch, 3, stride=stride, padding=1), nn.ReLU(inplace=True)]
+            in_ch = ch
+            size = [(s + 2 - 3) // stride + 1 for s in size]
+        self.convs = nn.Sequential(*convs)
+        self.dense = mlp([in_ch * size[0] * size[1] * size[2], *cfg.phi_dense, cfg.latent_dim])
+
+    def forward(self, volume: Tensor) -> Tensor:
+        """volume (m, C, D, H, W) → (m, k)."""
+        return self.dense(self.convs(volume).flatten(1))
+
+
+@dataclass
+class ObjectState:
+    """Encoded objects.
+
+    Attributes:
+        latents: (m, k) z_j.
+        centers: (m, 3) visual-hull box centers (the NeRF's origin when ``nerf_input='object_relative'``).
+        boxes: (m, 2, 3) visual-hull boxes [min, max] (where the object's density may be non-zero).
+        labels: (m,) the objects' labels.
+    """
+
+    latents: Tensor
+    centers: Tensor
+    boxes: Tensor
+    labels: Tensor
+
+    def select(self, index) -> ObjectState:
+        return ObjectState(self.latents[index], self.centers[index], self.boxes[index], self.labels[index])
+
+
+class ObjectEncoder(nn.Module):
+    """Ω: posed images + label images → one latent per object (and its visual-hull box)."""
+
+    def __init__(self, cfg: AutoencoderConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.E = FeatureEncoder(cfg)
+        self.Phi = VolumeEncoder(cfg)
+        self.register_buffer('grid_points', voxel_centers(cfg.workspace_min, cfg.workspace_max, cfg.grid),
+                             persistent=False)
+        lo, hi = torch.tensor(cfg.workspace_min), torch.tensor(cfg.workspace_max)
+        self.register_buffer('voxel_size', (hi - lo) / torch.tensor(cfg.grid[::-1], dtype=torch.float32),
+                             persistent=False)
+
+    def forward(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor) -> ObjectState:
+        """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); object_labels (m,)."""
+        pts = self.grid_points.reshape(-1, 3)
+        samples = self.E(images, labels, projections, pts)
+        z = self._latents(samples, object_labels)
+        boxes = self.hull_boxes(samples.labels, object_labels)
+        return ObjectState(z, boxes.mean(dim=1), boxes, object_labels)
+
+    def transformed(self, images: Tensor, labels: Tensor, projections: Tensor, state: ObjectState,
+                    q: Tensor) -> ObjectState:
+        """T(q)[z_j] = Φ(y_j(R(q)^T(X_h - s(q)))) for the objects of ``state`` (paper Eq. 9)."""
+        pts = inverse_transform_points(self.grid_points.reshape(-1, 3), q)
+        samples = self.E(images, labels, projections, pts)
+        z = self._latents(samples, state.labels)
+        R = quaternion_to_matrix(q[3:7])
+        corners = _box_corners(state.boxes) @ R.T + q[:3]                          # (m, 8, 3)
+        boxes = torch.stack([corners.amin(dim=1), corners.amax(dim=1)], dim=1)
+        return ObjectState(z, state.centers @ R.T + q[:3], boxes, state.labels)
+
+    def _latents(self, samples: ViewSamples, object_labels: Tensor) -> Tensor:
+        y, fraction = object_features(samples, object_labels)                        # (m, N, C), (m, N)
+        D, H, W = self.cfg.grid
+        vol = y.transpose(1, 2).reshape(len(object_labels), -1, D, H, W)
+        if self.cfg.mask_channel:
+            vol = torch.cat([vol, fraction.reshape(-1, 1, D, H, W)], dim=1)
+        return self.Phi(vol)
+
+    def hull_boxes(self, point_labels: Tensor, object_labels: Tensor) -> Tensor:
+        """(m, 2, 3) visual-hull boxes on X_h: voxels no view sees as background, inside the object's
+        mask in >= ``hull_min_views`` views (or the most views available), dilated by one voxel."""
+        D, H, W = self.cfg.grid
+        carved = (point_labels == 0).any(dim=0)                                    # (N,)
+        hits = (point_labels.unsqueeze(0) == object_labels.view(-1, 1, 1)).sum(dim=1)  # (m, N)
+        need = torch.minimum(hits.amax(dim=1), torch.tensor(self.cfg.hull_min_views)).clamp(min=1)
+        inside = (hits >= need.unsqueeze(1)) & ~carved
+        inside = torch.where(inside.any(dim=1, keepdim=True), inside, hits >= need.unsqueeze(1))
+        pts = self.grid_points.reshape(-1, 3)
+        big = torch.tensor(1e3)
+        lo = torch.where(inside.unsqueeze(-1), pts, big).amin(dim=1)
+        hi = torch.where(inside.unsqueeze(-1), pts, -big).amax(dim=1)
+        half = self.voxel_size * 1.5                                                # half a voxel + one voxel
+        ws_lo = torch.tensor(self.cfg.workspace_min)
+        ws_hi = torch.tensor(self.cfg.workspace_max)
+        return torch.stack([torch.maximum(lo - half, ws_lo), torch.minimum(hi + half, ws_hi)], dim=1)
+
+
+def _box_corners(boxes: Tensor) -> Tensor:
+    """(m, 8, 3) corners of (m, 2, 3) boxes."""
+    idx = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
+    return torch.stack([boxes[:, idx[:, a], a] for a in range(3)], dim=-1)

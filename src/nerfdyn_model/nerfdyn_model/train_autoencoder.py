@@ -1,0 +1,209 @@
+"""``train_autoencoder``: train Ω + the compositional NeRF on datagen bags (paper Appendix B).
+
+Masks come from the perception color thresholds, rays from the dilated union masks, the target is
+I ∘ M_tot, the optimizer Adam. Runs on CPU (default), ``--device cuda``, or multi-process under
+``torchrun`` (DistributedDataParallel; gloo on CPU, NCCL on GPUs). Writes into ``--out``:
+``checkpoint.pt`` (latest weights), ``train_state.pt`` (optimizer, for ``--resume``),
+``metrics.json`` and ``grid_XXXXXX.png`` (ground truth | reconstruction | a held-out view).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
+from nerfdyn_model.checkpoint import load_checkpoint, save_checkpoint
+from nerfdyn_model.config import CONFIGS, named_config
+from nerfdyn_model.data import SceneFrame, find_bags, load_scene_frames, target_and_mask, training_sample
+
+
+def set_threads(threads: int) -> None:
+    if threads > 0:
+        torch.set_num_threads(threads)
+
+
+def frame_tensors(frame: SceneFrame, device) -> tuple:
+    images = torch.from_numpy(frame.images).permute(0, 3, 1, 2).float().div(255.0).to(device)
+    labels = torch.from_numpy(frame.labels.astype(np.int64)).to(device)
+    proj = torch.from_numpy(frame.projections).to(device)
+    objs = torch.tensor(frame.object_labels, dtype=torch.long, device=device)
+    return images, labels, proj, objs
+
+
+@torch.no_grad()
+def preview(model: CompositionalAutoencoder, frame: SceneFrame, device, scale: int = 3) -> np.ndarray:
+    """BGR grid, one row per view: target I ∘ M_tot | reconstruction (all views in) | held out (view not in)."""
+    images, labels, proj, objs = frame_tensors(frame, device)
+    V = images.shape[0]
+    H, W = frame.images.shape[1:3]
+    state = model.encode(images, labels, proj, objs)
+    rows = []
+    for v in range(V):
+        others = [u for u in range(V) if u != v]
+        held = model.encode(images[others], labels[others], proj[others], objs)
+        target, _ = target_and_mask(frame, v, model.cfg)
+        recon = model.render_image(state, proj[v], W, H).cpu().numpy()
+        novel = model.render_image(held, proj[v], W, H).cpu().numpy()
+        rows.append(np.concatenate([target, recon, novel], axis=1))
+    grid = (np.clip(np.concatenate(rows, axis=0), 0, 1) * 255).astype(np.uint8)
+    grid = cv2.resize(grid, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    return cv2.cvtColor(grid, cv2.COLOR_RGB2BGR)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='train_autoencoder', description=__doc__.split('\n\n')[0])
+    p.add_argument('--data', nargs='+', required=True, help='bag directories or folders of bags (datagen output)')
+    p.add_argument('--out', required=True, help='run directory (checkpoints, metrics, PNG grids)')
+    p.add_argument('--config', default='cpu', choices=sorted(CONFIGS), help='named config (default cpu)')
+    p.add_argument('--set', nargs='*', default=[], metavar='FIELD=VALUE',
+                   help='config overrides, e.g. rays_per_step=512 bf16=true')
+    p.add_argument('--steps', type=int, default=100000, help='stop after this many steps')
+    p.add_argument('--minutes', type=float, default=0.0, help='stop after this wall time (0 = no limit)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--device', default='cpu', help="'cpu' or 'cuda' (default cpu)")
+    p.add_argument('--threads', type=int, default=0, help='torch CPU threads (default: torch decides)')
+    p.add_argument('--every', type=int, default=1, help='use every n-th frame of each bag')
+    p.add_argument('--holdout-frames', type=int, default=16, help='frames kept out of training for monitoring')
+    p.add_argument('--log-every', type=int, default=50)
+    p.add_argument('--checkpoint-every', type=int, default=500)
+    p.add_argument('--preview-every', type=int, default=2000)
+    p.add_argument('--resume', action='store_true', help='continue from --out/checkpoint.pt and train_state.pt')
+    p.add_argument('--object-table', help='object table YAML for the color masks (default: the sim palette)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    return p
+
+
+def parse_overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, _, value = item.partition('=')
+        try:
+            out[key] = json.loads(value.replace('(', '[').replace(')', ']'))
+        except json.JSONDecodeError:
+            out[key] = value
+        if isinstance(out[key], list):
+            out[key] = tuple(out[key])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    distributed = 'WORLD_SIZE' in os.environ and int(os.environ['WORLD_SIZE']) > 1
+    rank, world = 0, 1
+    device = torch.device(args.device)
+    if distributed:
+        dist.init_process_group('nccl' if device.type == 'cuda' else 'gloo')
+        rank, world = dist.get_rank(), dist.get_world_size()
+        if device.type == 'cuda':
+            device = torch.device('cuda', int(os.environ.get('LOCAL_RANK', 0)))
+    set_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng([args.seed, rank])
+    out = Path(args.out)
+    main_process = rank == 0
+    try:
+        cfg = named_config(args.config, **parse_overrides(args.set))
+        if args.resume:
+            model, extra = load_checkpoint(out / 'checkpoint.pt')
+            cfg = model.cfg
+        else:
+            model, extra = CompositionalAutoencoder(cfg), {}
+        frames = load_scene_frames(find_bags(args.data), cfg, args.every, args.object_table,
+                                   progress=main_process and not args.quiet)
+    except (OSError, ValueError, RuntimeError) as exc:
+        print(f'train_autoencoder: {exc}', file=sys.stderr)
+        return 2
+    order = np.random.default_rng(args.seed).permutation(len(frames))
+    held = [frames[i] for i in order[:args.holdout_frames]]
+    train = [frames[i] for i in order[args.holdout_frames:]] or frames
+    model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    step, history = 0, []
+    if args.resume and (out / 'train_state.pt').is_file():
+        state = torch.load(out / 'train_state.pt', map_location=device, weights_only=True)
+        optimizer.load_state_dict(state['optimizer'])
+        step = int(state['step'])
+        history = json.loads((out / 'metrics.json').read_text()).get('history', []) \
+            if (out / 'metrics.json').is_file() else []
+    net = DistributedDataParallel(model) if distributed else model
+    if main_process:
+        out.mkdir(parents=True, exist_ok=True)
+        print(f'train_autoencoder: config {cfg.name}, {len(train)} training frames, {len(held)} held out, '
+              f'{sum(p.numel() for p in model.parameters()):,} parameters, {world} process(es) on {device}, '
+              f'{torch.get_num_threads()} threads', flush=True)
+    t_start, start_step = time.monotonic(), step
+    spent_before = float(extra.get('train_seconds', 0.0))
+    bar = tqdm(total=args.steps, initial=step, disable=not main_process or args.quiet, unit='step')
+    window: list[float] = []
+
+    def save(final: bool = False) -> None:
+        seconds = spent_before + time.monotonic() - t_start
+        save_checkpoint(out / 'checkpoint.pt', model, {'step': step, 'train_seconds': seconds, 'seed': args.seed,
+                                                       'command': ' '.join(sys.argv)})
+        torch.save({'optimizer': optimizer.state_dict(), 'step': step}, out / 'train_state.pt')
+        held_mse = evaluate_held(model, held[:8], device, cfg) if held else float('nan')
+        metrics = {'config': cfg.to_dict(), 'step': step, 'train_seconds': seconds,
+                   'steps_per_second': (step - start_step) / max(time.monotonic() - t_start, 1e-9),
+                   'held_out_ray_psnr': psnr(held_mse), 'frames': len(train), 'world_size': world,
+                   'threads': torch.get_num_threads(), 'final': final, 'history': history}
+        (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+
+    while step < args.steps:
+        if args.minutes and time.monotonic() - t_start > args.minutes * 60:
+            break
+        model.train()
+        sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
+        loss, _ = net(sample)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        step += 1
+        window.append(float(loss.detach()))
+        bar.update()
+        if step % args.log_every == 0 and main_process:
+            mse = float(np.mean(window))
+            window.clear()
+            history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start, 'loss': mse,
+                            'psnr': psnr(mse)})
+            bar.set_postfix(loss=f'{mse:.4f}', psnr=f'{psnr(mse):.1f}dB')
+        if main_process and step % args.checkpoint_every == 0:
+            save()
+        if main_process and held and step % args.preview_every == 0:
+            cv2.imwrite(str(out / f'grid_{step:06d}.png'), preview(model, held[0], device))
+    bar.close()
+    if main_process:
+        save(final=True)
+        if held:
+            cv2.imwrite(str(out / 'grid_final.png'), preview(model, held[0], device))
+        print(f'train_autoencoder: {step} steps, checkpoint {out / "checkpoint.pt"}', flush=True)
+    if distributed:
+        dist.destroy_process_group()
+    return 0
+
+
+@torch.no_grad()
+def evaluate_held(model: CompositionalAutoencoder, frames: list[SceneFrame], device, cfg) -> float:
+    """Mean ray MSE on held-out frames (all views in, rays from every view's dilated mask)."""
+    model.eval()
+    rng = np.random.default_rng(0)
+    eval_cfg = replace(cfg, holdout_view_probability=0.0, target_views_per_step=4, rays_per_step=4096)
+    errs = [float(model(training_sample(f, eval_cfg, rng).to(device))[0]) for f in frames]
+    model.train()
+    return float(np.mean(errs))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
