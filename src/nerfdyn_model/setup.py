@@ -26,6 +26,7 @@ setup(
     entry_points={
         'console_scripts': [
             'train_autoencoder = nerfdyn_model.train_autoencoder:main',
+            'evaluate = nerfdyn_model.evaluate:main',
         ],
     },
 )

@@ -59,7 +59,7 @@ def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = 
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise CheckpointError(f'{path}: no such checkpoint') from None
-    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt or unsafe files
+    except Exception as exc:
         raise CheckpointError(f'{path}: not a loadable checkpoint ({type(exc).__name__}: {exc})') from None
     if not isinstance(payload, dict) or payload.get('format') != FORMAT:
         raise CheckpointError(f'{path}: not a {FORMAT} checkpoint')

@@ -162,7 +162,6 @@ class ObjectEncoder(nn.Module):
     def hull_boxes(self, point_labels: Tensor, object_labels: Tensor) -> Tensor:
         """(m, 2, 3) visual-hull boxes on X_h: voxels no view sees as background, inside the object's
         mask in >= ``hull_min_views`` views (or the most views available), dilated by one voxel."""
-        D, H, W = self.cfg.grid
         carved = (point_labels == 0).any(dim=0)                                    # (N,)
         hits = (point_labels.unsqueeze(0) == object_labels.view(-1, 1, 1)).sum(dim=1)  # (m, N)
         need = torch.minimum(hits.amax(dim=1), torch.tensor(self.cfg.hull_min_views)).clamp(min=1)

@@ -1,0 +1,163 @@
+"""``evaluate --data BAGS --out DIR [--checkpoint C] [--dump DIR]``: the autoencoder on test bags.
+
+Per bag, at t = 0 (or ``--frames-per-bag`` frames): masked PSNR on the observed views (encoder sees
+all views), PSNR on each view left out of the encoder input, and the center-of-mass error
+(x_com from the density on X_h, DESIGN.md §5, vs ground truth). Results are grouped by the number
+of objects in the scene. Metric definitions follow DESIGN.md §9: masked PSNR is computed over the
+pixels of the dilated union mask, prediction vs I ∘ M_tot, pooled over the frame's views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
+from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, load_checkpoint
+from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask
+from nerfdyn_model.train_autoencoder import frame_tensors, preview
+from nerfdyn_perception.masks import Masker, load_object_table
+
+
+def _strip(images: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(images, axis=1)
+
+
+@torch.no_grad()
+def evaluate_frame(model: CompositionalAutoencoder, frame: SceneFrame, device, label_names: tuple[str, ...]) -> dict:
+    """Metrics of one frame, plus the images behind them (renders, targets, masks; one per view).
+
+    ``label_names``: the object table's names (label k is ``label_names[k - 1]``).
+    """
+    images, labels, proj, objs = frame_tensors(frame, device)
+    V = images.shape[0]
+    H, W = frame.images.shape[1:3]
+    state = model.encode(images, labels, proj, objs)
+    renders, held_renders, targets, masks = [], [], [], []
+    for v in range(V):
+        target, mask = target_and_mask(frame, v, model.cfg)
+        targets.append(target)
+        masks.append(mask)
+        renders.append(model.render_image(state, proj[v], W, H).cpu().numpy())
+        others = [u for u in range(V) if u != v]
+        held = model.encode(images[others], labels[others], proj[others], objs)
+        held_renders.append(model.render_image(held, proj[v], W, H).cpu().numpy())
+    mask_all = np.stack(masks)
+    target_all = np.stack(targets)
+    observed_mse = float(((np.stack(renders) - target_all) ** 2)[mask_all].mean())
+    held_mse = float(((np.stack(held_renders) - target_all) ** 2)[mask_all].mean())
+    com = model.centers_of_mass(state).cpu().numpy()
+    names = [label_names[k - 1] for k in frame.object_labels]
+    errors = np.linalg.norm(com - frame.gt_centers, axis=1) * 100.0    # cm (NaN: empty occupancy or no truth)
+    return {
+        'source': frame.source,
+        'num_objects': frame.num_objects,
+        'masked_psnr': psnr(observed_mse),
+        'heldout_view_psnr': psnr(held_mse),
+        'com_error_cm': {n: float(e) for n, e in zip(names, errors, strict=True)},
+        'renders': renders, 'held_renders': held_renders, 'targets': targets, 'masks': masks,
+    }
+
+
+def summarize(rows: list[dict], pusher: str) -> dict:
+    def mean(values):
+        values = [v for v in values if np.isfinite(v)]
+        return float(np.mean(values)) if values else float('nan')
+
+    box_errors = [e for r in rows for n, e in r['com_error_cm'].items() if n != pusher]
+    pusher_errors = [r['com_error_cm'][pusher] for r in rows if pusher in r['com_error_cm']]
+    return {
+        'frames': len(rows),
+        'masked_psnr_mean': mean([r['masked_psnr'] for r in rows]),
+        'heldout_view_psnr_mean': mean([r['heldout_view_psnr'] for r in rows]),
+        'com_error_cm_mean': mean(box_errors),
+        'com_error_cm_median': float(np.nanmedian(box_errors)) if box_errors else float('nan'),
+        'com_error_pusher_cm_mean': mean(pusher_errors),
+        'empty_occupancy_objects': int(sum(not np.isfinite(e) for e in box_errors)),
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n\n')[0])
+    p.add_argument('--data', nargs='+', required=True, help='test bags or folders of bags')
+    p.add_argument('--out', required=True, help='output folder (evaluation.json, PNG grids)')
+    p.add_argument('--checkpoint', help='autoencoder checkpoint (default: the shipped one)')
+    p.add_argument('--dump', help='also save <frame>_render.png, <frame>_target.png, <frame>_mask.png here')
+    p.add_argument('--frames-per-bag', type=int, default=1, help='frames from the start of each bag (default 1: t=0)')
+    p.add_argument('--device', default='cpu')
+    p.add_argument('--threads', type=int, default=0)
+    p.add_argument('--quiet', action='store_true')
+    return p
+
+
+def _png(path: Path, rgb: np.ndarray) -> None:
+    cv2.imwrite(str(path), cv2.cvtColor((np.clip(rgb, 0, 1) * 255).round().astype(np.uint8), cv2.COLOR_RGB2BGR))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    try:
+        ckpt = Path(args.checkpoint) if args.checkpoint else default_checkpoint()
+        model, extra = load_checkpoint(ckpt, map_location=args.device)
+        bags = find_bags(args.data)
+    except (CheckpointError, FileNotFoundError) as exc:
+        print(f'evaluate: {exc}', file=sys.stderr)
+        return 2
+    model.to(args.device).eval()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dump = Path(args.dump) if args.dump else None
+    if dump:
+        dump.mkdir(parents=True, exist_ok=True)
+    masker = Masker(load_object_table())
+    pusher = masker.table.names[(masker.table.pusher_label or 1) - 1]
+    groups: dict[int, list[dict]] = defaultdict(list)
+    previews: dict[int, SceneFrame] = {}
+    t0 = time.monotonic()
+    for bag in tqdm(bags, desc='evaluate', unit='bag', disable=args.quiet):
+        for frame in scene_frames(bag, model.cfg, masker)[:args.frames_per_bag]:
+            row = evaluate_frame(model, frame, args.device, masker.table.names)
+            if dump:
+                stem = f'{Path(bag).name}_{frame.source.rsplit(":", 1)[1]}'
+                _png(dump / f'{stem}_render.png', _strip(row['renders']))
+                _png(dump / f'{stem}_target.png', _strip(row['targets']))
+                cv2.imwrite(str(dump / f'{stem}_mask.png'), _strip([m.astype(np.uint8) * 255 for m in row['masks']]))
+            for key in ('renders', 'held_renders', 'targets', 'masks'):
+                row.pop(key)
+            groups[frame.num_objects].append(row)
+            previews.setdefault(frame.num_objects, frame)
+    for n, frame in previews.items():
+        cv2.imwrite(str(out / f'grid_{n}_objects.png'), preview(model, frame, args.device))
+    result = {
+        'checkpoint': str(ckpt),
+        'checkpoint_info': extra,
+        'config': model.cfg.to_dict(),
+        'bags': len(bags),
+        'seconds': time.monotonic() - t0,
+        'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads(), 'device': args.device},
+        'by_num_objects': {str(n): summarize(rows, pusher) for n, rows in sorted(groups.items())},
+        'frames': [r for n in sorted(groups) for r in groups[n]],
+    }
+    (out / 'evaluation.json').write_text(json.dumps(result, indent=2))
+    for n, s in result['by_num_objects'].items():
+        print(f'{n} objects: {s["frames"]} frames, masked PSNR {s["masked_psnr_mean"]:.2f} dB, held-out view '
+              f'{s["heldout_view_psnr_mean"]:.2f} dB, CoM error {s["com_error_cm_mean"]:.2f} cm '
+              f'(pusher {s["com_error_pusher_cm_mean"]:.2f} cm)')
+    print(f'evaluate: wrote {out / "evaluation.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
