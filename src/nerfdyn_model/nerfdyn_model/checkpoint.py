@@ -65,6 +65,11 @@ def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = 
         raise CheckpointError(f'{path}: not a {FORMAT} checkpoint')
     if payload.get('version') != VERSION:
         raise CheckpointError(f'{path}: checkpoint version {payload.get("version")}, this nerfdyn reads {VERSION}')
+    if not isinstance(payload.get('config'), dict) or not isinstance(payload.get('state_dict'), dict):
+        raise CheckpointError(f'{path}: checkpoint without a config or state_dict')
+    not_tensors = sorted(k for k, v in payload['state_dict'].items() if not isinstance(v, torch.Tensor))
+    if not_tensors:
+        raise CheckpointError(f'{path}: weights that are not tensors: {not_tensors[:5]}')
     try:
         cfg = AutoencoderConfig.from_dict(payload['config'])
     except (ValueError, TypeError) as exc:

@@ -54,6 +54,9 @@ class AutoencoderConfig:
             raise ValueError(f"nerf_input must be 'absolute' or 'object_relative', got {self.nerf_input!r}")
         if len(self.grid) != 3 or min(self.grid) < 4:
             raise ValueError(f'grid must be 3 sizes >= 4, got {self.grid}')
+        if len(self.phi_channels) != len(self.phi_strides):
+            raise ValueError(f'phi_channels {self.phi_channels} and phi_strides {self.phi_strides} '
+                             'need the same length')
         if self.samples_per_ray < 2 or self.rays_per_step < 1:
             raise ValueError('samples_per_ray >= 2 and rays_per_step >= 1 required')
 
@@ -83,4 +86,7 @@ def named_config(name: str, **overrides) -> AutoencoderConfig:
     """``paper`` or ``cpu``, with field overrides (e.g. ``rays_per_step=256``)."""
     if name not in CONFIGS:
         raise ValueError(f'unknown config {name!r}; choose from {sorted(CONFIGS)}')
+    unknown = sorted(set(overrides) - {f.name for f in fields(AutoencoderConfig)})
+    if unknown:
+        raise ValueError(f'unknown autoencoder config fields {unknown}')
     return replace(CONFIGS[name], **overrides)

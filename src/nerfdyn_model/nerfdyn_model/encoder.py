@@ -164,7 +164,7 @@ class ObjectEncoder(nn.Module):
         mask in >= ``hull_min_views`` views (or the most views available), dilated by one voxel."""
         carved = (point_labels == 0).any(dim=0)                                    # (N,)
         hits = (point_labels.unsqueeze(0) == object_labels.view(-1, 1, 1)).sum(dim=1)  # (m, N)
-        need = torch.minimum(hits.amax(dim=1), torch.tensor(self.cfg.hull_min_views)).clamp(min=1)
+        need = hits.amax(dim=1).clamp(max=self.cfg.hull_min_views).clamp(min=1)
         inside = (hits >= need.unsqueeze(1)) & ~carved
         inside = torch.where(inside.any(dim=1, keepdim=True), inside, hits >= need.unsqueeze(1))
         pts = self.grid_points.reshape(-1, 3)
@@ -172,12 +172,12 @@ class ObjectEncoder(nn.Module):
         lo = torch.where(inside.unsqueeze(-1), pts, big).amin(dim=1)
         hi = torch.where(inside.unsqueeze(-1), pts, -big).amax(dim=1)
         half = self.voxel_size * 1.5                                                # half a voxel + one voxel
-        ws_lo = torch.tensor(self.cfg.workspace_min)
-        ws_hi = torch.tensor(self.cfg.workspace_max)
+        ws_lo = torch.tensor(self.cfg.workspace_min, device=pts.device)
+        ws_hi = torch.tensor(self.cfg.workspace_max, device=pts.device)
         return torch.stack([torch.maximum(lo - half, ws_lo), torch.minimum(hi + half, ws_hi)], dim=1)
 
 
 def _box_corners(boxes: Tensor) -> Tensor:
     """(m, 8, 3) corners of (m, 2, 3) boxes."""
-    idx = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
+    idx = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], device=boxes.device)
     return torch.stack([boxes[:, idx[:, a], a] for a in range(3)], dim=-1)

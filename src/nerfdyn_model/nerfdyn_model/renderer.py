@@ -31,7 +31,8 @@ class RenderOutput:
 
 def sample_along_rays(near: Tensor, far: Tensor, n: int, jitter: bool) -> tuple[Tensor, Tensor]:
     """Stratified distances (R, n) in [near, far] and their interval lengths (R, n)."""
-    u = torch.rand(near.shape[0], n, device=near.device) if jitter else torch.full((near.shape[0], n), 0.5)
+    u = torch.rand(near.shape[0], n, device=near.device, dtype=near.dtype) if jitter else \
+        torch.full((near.shape[0], n), 0.5, device=near.device, dtype=near.dtype)
     edges = torch.arange(n, device=near.device, dtype=near.dtype)
     step = ((far - near) / n).unsqueeze(1)
     t = near.unsqueeze(1) + (edges + u) * step

@@ -111,7 +111,6 @@ def main(argv: list[str] | None = None) -> int:
             device = torch.device('cuda', int(os.environ.get('LOCAL_RANK', 0)))
     set_threads(args.threads)
     torch.manual_seed(args.seed)
-    rng = np.random.default_rng([args.seed, rank])
     out = Path(args.out)
     main_process = rank == 0
     try:
@@ -138,7 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         step = int(state['step'])
         history = json.loads((out / 'metrics.json').read_text()).get('history', []) \
             if (out / 'metrics.json').is_file() else []
-    net = DistributedDataParallel(model) if distributed else model
+    rng = np.random.default_rng([args.seed, rank, step])   # a resumed run continues with new samples
+    # The grid buffers are constants: no need to broadcast them every step.
+    net = DistributedDataParallel(model, broadcast_buffers=False) if distributed else model
     if main_process:
         out.mkdir(parents=True, exist_ok=True)
         print(f'train_autoencoder: config {cfg.name}, {len(train)} training frames, {len(held)} held out, '
@@ -162,10 +163,17 @@ def main(argv: list[str] | None = None) -> int:
         (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
 
     while step < args.steps:
-        if args.minutes and time.monotonic() - t_start > args.minutes * 60:
+        stop = bool(args.minutes) and time.monotonic() - t_start > args.minutes * 60
+        if distributed:   # rank 0's clock decides for everyone, or a rank is left waiting in a collective
+            flag = torch.tensor([float(stop)], device=device if device.type == 'cuda' else 'cpu')
+            dist.broadcast(flag, src=0)
+            stop = bool(flag.item())
+        if stop:
             break
         model.train()
         sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
+        while len(sample.pixels) == 0:   # no object pixel in the chosen views: the loss would be NaN
+            sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
         loss, _ = net(sample)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -86,7 +86,7 @@ def test_holdout_excludes_the_first_target_view(frames, tiny_cfg):
 def test_sample_tensors(frames, tiny_cfg):
     s = training_sample(frames[0], tiny_cfg, np.random.default_rng(0))
     V, H, W = frames[0].labels.shape
-    assert s.images.shape == (V, 3, H, W) and 0 <= float(s.images.min()) and float(s.images.max()) <= 1
+    assert s.images.shape == (V, 3, H, W) and float(s.images.min()) >= 0 and float(s.images.max()) <= 1
     assert s.labels.shape == (V, H, W) and s.projections.shape == (V, 3, 4)
     assert s.object_labels.tolist() == frames[0].object_labels
     assert s.pixels.shape == (tiny_cfg.rays_per_step, 2) and s.target_rgb.shape == (tiny_cfg.rays_per_step, 3)

@@ -65,7 +65,7 @@ def test_pixel_rays_pass_through_their_pixels(cameras):
             np.testing.assert_allclose(uv, pixels.numpy(), atol=2e-3)
             assert (depth > 0).all(), 'rays must point in front of the camera'
         # the optical axis: the ray through the principal point is the camera's z axis
-        axis_o, axis_d = pixel_rays(P, torch.tensor([[cam.K[0, 2], cam.K[1, 2]]], dtype=torch.float32))
+        _, axis_d = pixel_rays(P, torch.tensor([[cam.K[0, 2], cam.K[1, 2]]], dtype=torch.float32))
         np.testing.assert_allclose(axis_d[0].numpy(), cam.world_from_camera[:3, 2], atol=1e-5)
 
 

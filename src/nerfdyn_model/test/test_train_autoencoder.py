@@ -1,0 +1,96 @@
+"""``train_autoencoder``: DistributedDataParallel on CPU (gloo, 2 processes under torchrun), ``--resume``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from nerfdyn_model.checkpoint import load_checkpoint
+from nerfdyn_model.train_autoencoder import main, parse_overrides
+
+# the tiny test config, as --set arguments
+TINY_SET = ['image_size=[32,32]', 'grid=[4,8,8]', 'phi_channels=[4,8,8]', 'phi_dense=[32]', 'nerf_hidden=[32,32]',
+            'encoder_hidden=[16]', 'feature_dim=8', 'latent_dim=8', 'coord_features=8', 'nerf_lift=16',
+            'samples_per_ray=8', 'rays_per_step=64']
+
+
+def _args(data: Path, out: Path, steps: int, *extra: str) -> list[str]:
+    return ['--data', str(data), '--out', str(out), '--steps', str(steps), '--log-every', '2',
+            '--checkpoint-every', '3', '--preview-every', '1000', '--holdout-frames', '1', '--threads', '1',
+            '--quiet', *extra, '--set', *TINY_SET]
+
+
+def _torchrun(args: list[str], timeout: float) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('WORLD_SIZE', 'RANK', 'LOCAL_RANK', 'MASTER_ADDR', 'MASTER_PORT')}
+    env['OMP_NUM_THREADS'] = '1'
+    cmd = [sys.executable, '-m', 'torch.distributed.run', '--standalone', '--nproc_per_node=2',
+           '-m', 'nerfdyn_model.train_autoencoder', *args]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_parse_overrides():
+    got = parse_overrides(['image_size=[32,32]', 'grid=(4,8,8)', 'bf16=true', 'learning_rate=1e-3',
+                           "nerf_input=absolute", 'rays_per_step=512'])
+    assert got == {'image_size': (32, 32), 'grid': (4, 8, 8), 'bf16': True, 'learning_rate': 1e-3,
+                   'nerf_input': 'absolute', 'rays_per_step': 512}
+
+
+def test_ddp_on_cpu_two_processes(bag_root, tmp_path, tiny_cfg):
+    out = tmp_path / 'run'
+    proc = _torchrun(_args(bag_root, out, 6), timeout=150)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert '2 process(es)' in proc.stdout
+    model, extra = load_checkpoint(out / 'checkpoint.pt', expect=tiny_cfg)
+    assert extra['step'] == 6
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['world_size'] == 2 and metrics['step'] == 6 and metrics['final'] is True
+    assert [h['step'] for h in metrics['history']] == [2, 4, 6]
+    assert all(h['loss'] > 0 for h in metrics['history'])
+    state = torch.load(out / 'train_state.pt', weights_only=True)
+    assert state['step'] == 6
+    assert (out / 'grid_final.png').stat().st_size > 0
+    torch.manual_seed(0)
+    fresh = type(model)(tiny_cfg)
+    assert not torch.equal(model.state_dict()['nerf.color.weight'], fresh.state_dict()['nerf.color.weight'])
+
+
+def test_resume_continues_the_step_count(bag_root, tmp_path, tiny_cfg):
+    out = tmp_path / 'run'
+    assert main(_args(bag_root, out, 4)) == 0
+    first = json.loads((out / 'metrics.json').read_text())
+    assert first['step'] == 4 and first['world_size'] == 1
+    before, _ = load_checkpoint(out / 'checkpoint.pt')
+
+    # --set is ignored on resume (the checkpoint's config wins): pass a different one to show it
+    assert main(_args(bag_root, out, 7, '--resume')[:-len(TINY_SET) - 1] + ['--set', 'latent_dim=5']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['step'] == 7
+    assert [h['step'] for h in metrics['history']] == [2, 4, 6], 'history continues from the first run'
+    assert metrics['train_seconds'] >= first['train_seconds']
+    after, extra = load_checkpoint(out / 'checkpoint.pt', expect=tiny_cfg)
+    assert extra['step'] == 7 and extra['train_seconds'] == pytest.approx(metrics['train_seconds'], rel=0.1)
+    state = torch.load(out / 'train_state.pt', weights_only=True)
+    assert state['step'] == 7
+    # the optimizer state was restored: Adam counted all 7 steps, not the 3 after resuming
+    adam_steps = {int(s['step']) for s in state['optimizer']['state'].values()}
+    assert adam_steps == {7}
+    name = 'nerf.color.weight'
+    assert not torch.equal(before.state_dict()[name], after.state_dict()[name])
+
+
+def test_resume_without_a_checkpoint_fails_cleanly(bag_root, tmp_path, capsys):
+    assert main(_args(bag_root, tmp_path / 'empty', 2, '--resume')) == 2
+    assert 'no such checkpoint' in capsys.readouterr().err
+
+
+def test_bad_override_fails_cleanly(bag_root, tmp_path, capsys):
+    assert main(['--data', str(bag_root), '--out', str(tmp_path / 'x'), '--set', 'warp_drive=1']) == 2
+    assert 'warp_drive' in capsys.readouterr().err
+
