@@ -14,13 +14,14 @@ Object table YAML (``data/object_table.yaml`` is the default, matching the sim p
         rgb: [0.9, 0.09, 0.09]    # optional nominal color in [0, 1] (for visualization only)
 
 Semantics: a pixel takes the label of the *first* entry (table order) one of whose boxes contains
-its HSV value (all bounds inclusive). Then a median filter of side ``MaskConfig.median_kernel`` is
-applied to each label image (a rank filter: removes isolated pixels and one-pixel holes and, unlike
-erode/dilate on a label image, only ever outputs a label present in the neighbourhood), then
-``min_area`` removes small components.
+its HSV value (all bounds inclusive). Then a median filter (``MaskConfig.median_kernel``; by default
+3x3 on camera-sized images, off on small ones) is applied to each label image: a rank filter that
+removes isolated pixels, one-pixel holes and one-pixel lines (e.g. blended edges between two colors)
+and, unlike erode/dilate on a label image, only ever outputs a label present in the neighbourhood.
+Finally ``min_area`` removes small components.
 
 Speed: RGB -> HSV conversion alone costs ~1 ms per 640x480 frame on one core here, so ``Masker``
-classifies each possible 24-bit color once into a 16 MiB lookup table (~0.2 s at start-up) and labels
+classifies each possible 24-bit color once into a 16 MiB lookup table (~0.6 s at start-up) and labels
 an image with one gather per pixel; ``labels_reference`` is the same classification computed through
 ``cv2.cvtColor`` (used to check the table and by ``hsv_tool``).
 """
@@ -271,20 +272,33 @@ def load_object_table(path: str | os.PathLike | None = None) -> ObjectTable:
 
 
 # ---------------------------------------------------------------------- labelling
+AUTO_MEDIAN_MIN_SIDE = 240   # 'auto' filters images whose short side is at least this many pixels
+
+
 @dataclass(frozen=True)
 class MaskConfig:
     """Post-processing of the raw threshold labels.
 
     Attributes:
-        median_kernel: side of the median filter on each label image (odd, 1 = off).
+        median_kernel: side of the median filter on each label image: odd 1..15 (1 = off), or 0 = auto:
+            3 for images with a short side >= ``AUTO_MEDIAN_MIN_SIDE`` px (camera-sized), off below. At
+            64 x 64 an object spans a few pixels and a 3x3 median erases its corners: on sim frames it
+            lowers the mean IoU from 1.0 to ~0.93 (benchmarks/perception/results/mask_iou.json), while at
+            640 x 480 it costs ~0.2 % and removes sensor speckle.
     """
 
-    median_kernel: int = 3
+    median_kernel: int = 0
 
     def __post_init__(self) -> None:
         k = self.median_kernel
-        if not _is_int(k) or k < 1 or k % 2 == 0 or k > 15:
-            raise ValueError(f'median_kernel must be an odd integer in 1..15, got {k!r}')
+        if not _is_int(k) or not (k == 0 or (1 <= k <= 15 and k % 2 == 1)):
+            raise ValueError(f'median_kernel must be 0 (auto) or an odd integer in 1..15, got {k!r}')
+
+    def kernel_for(self, height: int, width: int) -> int:
+        """The median kernel used for an image of this size."""
+        if self.median_kernel:
+            return self.median_kernel
+        return 3 if min(height, width) >= AUTO_MEDIAN_MIN_SIDE else 1
 
 
 def classify_hsv(hsv: np.ndarray, table: ObjectTable) -> np.ndarray:
@@ -365,25 +379,32 @@ class Masker:
             out = labels_reference(batch, self.table, MaskConfig(1), order)
             return out[0] if single else out
         batch = np.ascontiguousarray(batch)
-        n = batch.shape[0] * batch.shape[1] * batch.shape[2]
-        c = batch.shape[3]
-        if self._idx.size != n:
-            self._idx = np.empty(n, dtype=np.intp)
-        idx = self._idx
+        lut = self._lut(order)
+        v, h, w, c = batch.shape
+        out = np.empty((v, h, w), dtype=np.uint8)
+        if h * w == 0:
+            return out[0] if single else out
+        # One view at a time: the index buffer (8 B per pixel) stays cache-sized (4 x 640x480 in one go is
+        # ~25 % slower than four single views).
+        if self._idx.size != h * w:
+            self._idx = np.empty(h * w, dtype=np.intp)
+        for i in range(v):
+            self._view_labels(batch[i].reshape(-1), c, lut, out[i].reshape(-1))
+        return out[0] if single else out
+
+    def _view_labels(self, flat: np.ndarray, c: int, lut: np.ndarray, out: np.ndarray) -> None:
+        """Labels of one view's contiguous pixel bytes ``flat`` (n * c,) into ``out`` (n,)."""
+        n, idx = out.size, self._idx
         if c == 4:
-            np.bitwise_and(batch.reshape(-1).view('<u4'), 0xFFFFFF, out=idx)
+            np.bitwise_and(flat.view('<u4'), 0xFFFFFF, out=idx)
         else:
             # Overlapping unaligned uint32 reads at 3-byte strides pack each pixel's bytes; the top byte
             # (next pixel's first channel) is masked off. The last pixel would read past the buffer.
-            flat = batch.reshape(-1)
             packed = np.ndarray((n - 1,), dtype='<u4', buffer=flat, strides=(3,))
             np.bitwise_and(packed, 0xFFFFFF, out=idx[: n - 1])
             last = flat[-3:].astype(np.intp)
             idx[n - 1] = last[0] | last[1] << 8 | last[2] << 16
-        out = np.empty(n, dtype=np.uint8)
-        np.take(self._lut(order), idx, out=out, mode='wrap')   # indices < 2**24: 'wrap' is the fast path
-        out = out.reshape(batch.shape[:3])
-        return out[0] if single else out
+        np.take(lut, idx, out=out, mode='wrap')   # indices < 2**24: 'wrap' is the fast path
 
     def labels(self, images: np.ndarray, order: str = 'rgb') -> np.ndarray:
         """Label images: thresholds, median filter, ``min_area``. Shapes as ``raw_labels``."""
@@ -394,7 +415,7 @@ class Masker:
 def postprocess(labels: np.ndarray, table: ObjectTable, config: MaskConfig) -> np.ndarray:
     """Median filter and ``min_area`` on (H, W) or (V, H, W) uint8 labels (in place where possible)."""
     batch = labels[None] if labels.ndim == 2 else labels
-    k = config.median_kernel
+    k = config.kernel_for(*batch.shape[1:3])
     small = [(lab, e.min_area) for lab, e in enumerate(table.entries, start=1) if e.min_area > 0]
     for v in range(batch.shape[0]):
         if k > 1:
@@ -408,7 +429,7 @@ def _drop_small_components(labels: np.ndarray, label: int, min_area: int) -> Non
     mask = (labels == label).view(np.uint8)
     if not mask.any():
         return
-    n, cc, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    _n, cc, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     tiny = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_area)
     tiny = tiny[tiny > 0]
     if tiny.size:

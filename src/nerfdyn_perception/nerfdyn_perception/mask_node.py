@@ -1,0 +1,252 @@
+"""``mask_node``: color-threshold object labels for every calibrated camera.
+
+Subscribes each camera's ``image_topic`` (from the calibration YAML, sensor-data QoS) and publishes
+``/<camera>/object_labels`` (sensor_msgs/Image mono8, 0 = background, k = k-th object table entry)
+with the source image's header. Accepts rgb8, bgr8, rgba8 and bgra8; images in another encoding, or
+whose size disagrees with the calibration, are dropped with a counted, rate-limited warning. Each
+camera_info is checked against the calibration (size, K, zero distortion). Status goes to /diagnostics.
+
+If the calibration file does not exist yet (sim_node writes it at start-up), the node waits for it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    InvalidTopicNameException,
+)
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import CameraInfo, Image
+
+from nerfdyn_perception.calibration import (
+    Calibration,
+    CalibrationError,
+    CameraCalibration,
+    camera_info_problems,
+    default_calibration_path,
+    load_calibration,
+)
+from nerfdyn_perception.image_codec import ImageRejected, decode_color, label_image_cdr, parse_image_cdr
+from nerfdyn_perception.masks import MaskConfig, Masker, ObjectTable, TableError, load_object_table
+from nerfdyn_perception.node_stats import ERROR, OK, WARN, CameraStats, RateLimiter
+
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+CALIBRATION_RETRY_S = 0.25
+
+
+def _floats(lo: float, hi: float) -> dict:
+    return {'floating_point_range': [FloatingPointRange(from_value=lo, to_value=hi)]}
+
+
+# name: (default, description, descriptor constraints); all read-only
+PARAMETERS: dict[str, tuple] = {
+    'calibration_path': ('', 'calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml); '
+                             'cameras and image topics come from it', {}),
+    'object_table_path': ('', 'object table YAML (default: the packaged table matching the sim palette)', {}),
+    'labels_topic': ('/{camera}/object_labels', 'label topic per camera; {camera} = calibration camera name', {}),
+    'morphology_kernel': (0, 'side of the median filter on the label images: odd 1..15 (1 = off), or 0 = '
+                             'auto (3 for images >= 240 px on the short side, off for smaller ones)',
+                          {'integer_range': [IntegerRange(from_value=0, to_value=15, step=1)]}),
+    'diagnostics_period': (1.0, 'seconds between /diagnostics reports', _floats(0.05, 60.0)),
+    'warn_period': (5.0, 'at most one warning per camera and reason in this many seconds', _floats(0.0, 3600.0)),
+    'check_camera_info': (True, 'compare each camera_info with the calibration (size, K, distortion)', {}),
+    'k_tolerance': (1e-3, 'largest accepted difference per K element between camera_info and calibration',
+                    _floats(0.0, 1e6)),
+}
+
+
+class StartupError(RuntimeError):
+    """A configuration problem the node cannot run with (bad parameter, table or calibration)."""
+
+
+class MaskNode(Node):
+    """Thin adapter around ``masks.Masker``; see the module docstring for topics."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('mask_node', **node_kwargs)
+        p = self._declare_parameters()
+        self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
+        self.labels_topic_format = p['labels_topic']
+        self.diagnostics_period = p['diagnostics_period']
+        self.check_camera_info = p['check_camera_info']
+        self.k_tolerance = p['k_tolerance']
+        self._warnings = RateLimiter(p['warn_period'])
+        try:
+            config = MaskConfig(median_kernel=p['morphology_kernel'])
+        except ValueError as exc:
+            raise StartupError(f'parameter morphology_kernel: {exc}') from exc
+        try:
+            self.table: ObjectTable = load_object_table(p['object_table_path'] or None)
+        except TableError as exc:
+            raise StartupError(str(exc)) from exc
+        self.masker = Masker(self.table, config)
+        self.calibration: Calibration | None = None
+        self.stats: dict[str, CameraStats] = {}
+        self.labels_topics: dict[str, str] = {}
+        self._label_pubs = {}
+        self._last_diag = time.monotonic()
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.create_timer(self.diagnostics_period, self._publish_diagnostics)
+        if not self._try_load_calibration():
+            self.get_logger().info(f'waiting for the calibration file {self.calibration_path}')
+            self._calib_timer = self.create_timer(CALIBRATION_RETRY_S, self._retry_calibration)
+
+    # ------------------------------------------------------------------ set-up
+    def _declare_parameters(self) -> dict:
+        values = {}
+        for name, (default, doc, extra) in PARAMETERS.items():
+            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
+            values[name] = self.declare_parameter(name, default, desc).value
+        fmt = values['labels_topic']
+        if '{camera}' not in fmt:
+            raise StartupError(f'labels_topic {fmt!r} must contain {{camera}} (one topic per camera)')
+        return values
+
+    def _try_load_calibration(self) -> bool:
+        if not self.calibration_path.exists():
+            return False
+        try:
+            calibration = load_calibration(self.calibration_path)
+        except CalibrationError as exc:
+            raise StartupError(str(exc)) from exc
+        topics = {}
+        for cam in calibration.cameras:
+            topic = self.labels_topic_format.replace('{camera}', cam.name)
+            if topic in (c.image_topic for c in calibration.cameras):
+                raise StartupError(f'labels topic {topic!r} of camera {cam.name!r} is also an image topic')
+            topics[cam.name] = topic
+        self.calibration, self.labels_topics = calibration, topics
+        for cam in calibration.cameras:
+            self.stats[cam.name] = CameraStats()
+            try:
+                self._label_pubs[cam.name] = self.create_publisher(Image, topics[cam.name], qos_profile_sensor_data)
+            except InvalidTopicNameException as exc:
+                raise StartupError(f'labels_topic {self.labels_topic_format!r} gives an invalid topic name '
+                                   f'{topics[cam.name]!r} for camera {cam.name!r}: {exc}') from exc
+            # raw=True: CDR bytes in, CDR bytes out (image_codec), no Python message objects per image
+            self.create_subscription(Image, cam.image_topic, lambda data, c=cam: self._on_image(c, data),
+                                     qos_profile_sensor_data, raw=True)
+            if self.check_camera_info:
+                self.create_subscription(CameraInfo, cam.camera_info_topic,
+                                         lambda msg, c=cam: self._on_camera_info(c, msg), qos_profile_sensor_data)
+            else:
+                self.stats[cam.name].camera_info = 'not checked'
+        c0 = calibration.cameras[0]
+        self.get_logger().info(
+            f'mask_node ready: {len(calibration.cameras)} cameras ({", ".join(calibration.names)}), '
+            f'{c0.width}x{c0.height}; object table {self.table.source} ({len(self.table.entries)} entries); '
+            f'labels on {self.labels_topic_format}; calibration {self.calibration_path}')
+        return True
+
+    def _retry_calibration(self) -> None:
+        if self._try_load_calibration():
+            self._calib_timer.cancel()
+            self.destroy_timer(self._calib_timer)
+            return
+        ok, _ = self._warnings.allow(('calibration', 'missing'), time.monotonic())
+        if ok:
+            self.get_logger().warn(f'still waiting for the calibration file {self.calibration_path}')
+
+    # ------------------------------------------------------------------ callbacks
+    def _warn(self, camera: str, reason: str, text: str) -> None:
+        emit, suppressed = self._warnings.allow((camera, reason), time.monotonic())
+        if emit:
+            more = f' ({suppressed} more since the last warning)' if suppressed else ''
+            self.get_logger().warn(text + more)
+
+    def _on_image(self, cam: CameraCalibration, data: bytes) -> None:
+        t0 = time.perf_counter()
+        st = self.stats[cam.name]
+        try:
+            msg = parse_image_cdr(data)
+            img = decode_color(msg, (cam.width, cam.height))
+        except ImageRejected as exc:
+            st.record_rejected(exc.reason)
+            self._warn(cam.name, exc.reason, f'{cam.name}: dropped an image from {cam.image_topic}: {exc}; '
+                                             f'{st.rejected[exc.reason]} dropped for this reason so far')
+            return
+        labels = self.masker.labels(img.pixels, img.order)
+        self._label_pubs[cam.name].publish(label_image_cdr(msg, labels))   # same header bytes as the source
+        st.record_published(msg.stamp_ns, (time.perf_counter() - t0) * 1e3)
+
+    def _on_camera_info(self, cam: CameraCalibration, msg: CameraInfo) -> None:
+        st = self.stats[cam.name]
+        problems = camera_info_problems(cam, msg.width, msg.height, msg.k, msg.d, self.k_tolerance)
+        text = '; '.join(problems) if problems else 'ok'
+        if problems:
+            self._warn(cam.name, 'camera_info', f'{cam.name}: camera_info on {cam.camera_info_topic} disagrees with '
+                                                f'the calibration {self.calibration_path}: {text}')
+        st.camera_info, st.camera_info_ok = text, not problems
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        period = max(now - self._last_diag, 1e-6)
+        self._last_diag = now
+        statuses = []
+        if self.calibration is None:
+            statuses.append(self._status('mask_node', WARN, f'waiting for calibration {self.calibration_path}', {}))
+        else:
+            for cam in self.calibration.cameras:
+                level, message, values = self.stats[cam.name].report(period)
+                values.update(image_topic=cam.image_topic, labels_topic=self.labels_topics[cam.name])
+                statuses.append(self._status(f'mask_node: {cam.name}', level, message, values, hardware_id=cam.name))
+            worst = max(s.level[0] if isinstance(s.level, bytes) else s.level for s in statuses)
+            statuses.insert(0, self._status('mask_node', worst, 'ok' if worst == OK else 'see cameras', {
+                'calibration': str(self.calibration_path), 'object_table': self.table.source,
+                'morphology_kernel': str(self.masker.config.median_kernel),
+                'median_kernel_in_use': str(self.masker.config.kernel_for(cam.height, cam.width))}))
+        arr = DiagnosticArray(status=statuses)
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+    @staticmethod
+    def _status(name: str, level: int, message: str, values: dict[str, str], hardware_id: str = '') -> DiagnosticStatus:
+        level = min(max(int(level), OK), ERROR)
+        return DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id,
+                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point; ``args`` is a full argv (program name first), default ``sys.argv``."""
+    argv = sys.argv if args is None else args
+    params = '\n'.join(f'  {name} (default {default!r}): {doc}' for name, (default, doc, _) in PARAMETERS.items())
+    parser = argparse.ArgumentParser(
+        prog='mask_node', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Color-threshold object labels for every calibrated camera: /<camera>/object_labels '
+                    '(mono8),\nstatus on /diagnostics.',
+        epilog=f'ROS parameters (set with --ros-args -p name:=value):\n{params}')
+    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and a clear error for stray arguments
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = MaskNode()
+        # SingleThreadedExecutor: rclpy.experimental.EventsExecutor (lower overhead) fires no timers and
+        # delivers no messages with these wheels (rclpy 7.1.6, checked).
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except (StartupError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        print(f'mask_node: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
