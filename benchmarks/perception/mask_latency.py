@@ -163,6 +163,7 @@ def _stats(lat_ms: np.ndarray) -> dict:
 
 
 def run_benchmark(a: argparse.Namespace) -> int:
+    load_start = round(os.getloadavg()[0], 2)
     tmp = Path(tempfile.mkdtemp(prefix='mask_latency_'))
     ros_home = tmp / 'ros_home'
     domain = 1 + (os.getpid() * 7 + 31) % 101
@@ -278,7 +279,8 @@ def run_benchmark(a: argparse.Namespace) -> int:
                        'RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)'),
                    'fastdds_profile': env.get('FASTRTPS_DEFAULT_PROFILES_FILE', 'none (Fast DDS defaults)')},
         'machine': {'cpu_count': os.cpu_count(), 'platform': platform.platform(), 'python': platform.python_version(),
-                    'load_avg_1min_at_end': round(os.getloadavg()[0], 2),
+                    'load_avg_1min_at_start': load_start, 'load_avg_1min_at_end': round(os.getloadavg()[0], 2),
+                    'note': a.note,
                     'cpu_cores_used': cpu},
         'latency': _stats(lat),
         'latency_windows': windows,
@@ -286,7 +288,8 @@ def run_benchmark(a: argparse.Namespace) -> int:
         'backlog_growing': backlog_growing,
         'labels_received_per_camera': per_cam,
         'frames_expected_per_camera': round(expected_sets, 1),
-        'label_loss_fraction': round(1.0 - min(per_cam.values()) / expected_sets, 4) if expected_sets else None,
+        'label_loss_fraction': (round(max(0.0, 1.0 - min(per_cam.values()) / expected_sets), 4)
+                                if expected_sets else None),
         'complete_4_view_sets': sets_complete,
         'publisher': pub_report,
         'meets_target': bool(lat.size and np.median(lat) < 20.0 and not backlog_growing),
@@ -319,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--dds-profile', default=str(DDS_PROFILE),
                    help="Fast DDS XML profile for all three processes (default: the package's large-image profile; "
                         "'none' = Fast DDS defaults, which lose most 640x480 frames)")
+    p.add_argument('--note', default='', help='free text stored in the JSON (e.g. what else ran on the machine)')
     p.add_argument('--out', type=Path, default=None)
     a = p.parse_args(argv)
     return run_publisher(a) if a.role == 'publisher' else run_benchmark(a)

@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--objects', type=int, default=8)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--no-pin', action='store_true', help='do not pin the process to one CPU')
+    p.add_argument('--note', default='', help='free text stored in the JSON (e.g. what else ran on the machine)')
     p.add_argument('--out', type=Path, default=DEFAULT_OUT)
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
@@ -106,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         'machine': {'cpu_count': os.cpu_count(), 'pinned_cpu': pinned, 'opencv_threads': cv2.getNumThreads(),
                     'platform': platform.platform(), 'processor': platform.processor(),
                     'python': platform.python_version(), 'opencv': cv2.__version__, 'numpy': np.__version__,
-                    'load_avg_1min': round(os.getloadavg()[0], 2)},
+                    'load_avg_1min': round(os.getloadavg()[0], 2), 'note': a.note},
         'lookup_table_build_s': round(build_s, 3),
         'results': results,
         'meets_target': results['640x480x4']['default_pipeline']['median_ms'] < 5.0,

@@ -21,7 +21,7 @@ and, unlike erode/dilate on a label image, only ever outputs a label present in 
 Finally ``min_area`` removes small components.
 
 Speed: RGB -> HSV conversion alone costs ~1 ms per 640x480 frame on one core here, so ``Masker``
-classifies each possible 24-bit color once into a 16 MiB lookup table (~0.6 s at start-up) and labels
+classifies each possible 24-bit color once into a 16 MiB lookup table (~0.7 s at start-up) and labels
 an image with one gather per pixel; ``labels_reference`` is the same classification computed through
 ``cv2.cvtColor`` (used to check the table and by ``hsv_tool``).
 """
