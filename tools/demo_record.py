@@ -20,16 +20,17 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from tqdm import tqdm
 
 from nerfdyn_sim.cell import CellConfig
 from nerfdyn_sim.datagen import heuristic_push
 from nerfdyn_sim.dataset import load_episode
+from nerfdyn_sim.messages import RELIABLE as RELIABLE_CLASS
 from nerfdyn_sim.messages import pose_to_array
 from nerfdyn_sim.processes import RosGraph
+from nerfdyn_sim.ros_types import qos_profile
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+RELIABLE = qos_profile(RELIABLE_CLASS)
 
 
 def contact_sheet(first: np.ndarray, last: np.ndarray, scale: int) -> np.ndarray:

@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from nerfdyn_model.autoencoder import TrainingSample
 from nerfdyn_model.config import AutoencoderConfig
+from nerfdyn_model.geometry import scale_projections
 from nerfdyn_perception.masks import Masker, ObjectTable, load_object_table
 from nerfdyn_sim.dataset import Frame, load_episode
 
@@ -51,9 +52,8 @@ def resize_frame(frame: Frame, size: tuple[int, int], masker: Masker) -> tuple[n
         return frame.images, labels, frame.projections.astype(np.float32)
     images = np.stack([cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA) for im in frame.images])
     labels = np.stack([cv2.resize(lab, (W, H), interpolation=cv2.INTER_NEAREST) for lab in labels])
-    sx, sy = W / w0, H / h0
-    S = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
-    return images, labels, (S @ frame.projections).astype(np.float32)
+    projections = scale_projections(torch.from_numpy(frame.projections), W / w0, H / h0)
+    return images, labels, projections.numpy().astype(np.float32)
 
 
 def scene_frames(bag: str | Path, cfg: AutoencoderConfig, masker: Masker, every: int = 1,

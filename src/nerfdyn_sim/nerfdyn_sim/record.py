@@ -17,20 +17,12 @@ import rclpy
 import rclpy.executors
 import yaml
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
-from nerfdyn_sim import messages as m
 from nerfdyn_sim.bag import BagWriter
 from nerfdyn_sim.calibration import default_calibration_path
 from nerfdyn_sim.messages import TopicSpec, cell_topics
-from nerfdyn_sim.ros_types import rclpy_message_class
-
-_QOS = {
-    m.SENSOR: qos_profile_sensor_data,
-    m.RELIABLE: QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-    m.LATCHED: QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL),
-}
+from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
 
 class Recorder(Node):
@@ -42,8 +34,8 @@ class Recorder(Node):
         self._started = time.monotonic()
         self._silent = True
         for t in topics:
-            self.create_subscription(rclpy_message_class(t.msgtype), t.name, self._callback(t.name), _QOS[t.qos],
-                                     raw=True)
+            qos = qos_profile(t.qos, reliable_depth=100)
+            self.create_subscription(rclpy_message_class(t.msgtype), t.name, self._callback(t.name), qos, raw=True)
 
     def _callback(self, topic: str):
         def write(data: bytes) -> None:

@@ -15,19 +15,18 @@ from pathlib import Path
 import rclpy
 import rclpy.executors
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from nerfdyn_sim import messages as m
 from nerfdyn_sim.dataset import iter_messages, list_topics
-from nerfdyn_sim.ros_types import rclpy_message_class
+from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
 
-def qos_for(topic: str, msgtype: str) -> QoSProfile:
+def qos_for(topic: str, msgtype: str):
     if msgtype in (m.IMAGE, m.CAMERA_INFO):
-        return qos_profile_sensor_data
+        return qos_profile(m.SENSOR)
     if topic == m.SCENE_TOPIC:
-        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        return qos_profile(m.LATCHED)
+    return qos_profile(m.RELIABLE, reliable_depth=100)
 
 
 class Replayer(Node):

@@ -17,7 +17,6 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
 from nerfdyn_sim import messages as m
@@ -27,11 +26,9 @@ from nerfdyn_sim.cell import CellConfig, PushingCell
 from nerfdyn_sim.cell_messages import camera_messages, ground_truth_messages, scene_message
 from nerfdyn_sim.commands import WRONG_FRAME, RejectionCounter
 from nerfdyn_sim.palette import MAX_OBJECTS
-from nerfdyn_sim.ros_types import rclpy_message_class
+from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
-RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE_QOS = qos_profile(m.RELIABLE)
 
 
 def _int_range(lo: int, hi: int) -> list[IntegerRange]:
@@ -56,7 +53,7 @@ class SimNode(Node):
                 continue
             if topic.name in (m.OBJECT_POSES_TOPIC, m.PUSHER_POSE_TOPIC) and not p['publish_ground_truth']:
                 continue
-            qos = {m.SENSOR: qos_profile_sensor_data, m.RELIABLE: RELIABLE_QOS, m.LATCHED: LATCHED_QOS}[topic.qos]
+            qos = qos_profile(topic.qos)
             msg_class = rclpy_message_class(topic.msgtype)
             self._cell_publishers[topic.name] = self.create_publisher(msg_class, topic.name, qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
