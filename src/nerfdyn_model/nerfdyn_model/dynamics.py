@@ -220,20 +220,43 @@ class PropagationNetwork(nn.Module):
         return z, c, touched
 
 
-def one_step_loss(net: PropagationNetwork, graph: GraphState, adjacency: Tensor, target_latents: Tensor,
-                  target_centers: Tensor, weight: Tensor) -> tuple[Tensor, dict]:
-    """One-step MSE (Appendix C) on normalised latents + weighted centers (in cm) over the free nodes.
+def prediction_loss(net: PropagationNetwork, latents: Tensor, centers: Tensor, target_latents: Tensor,
+                    target_centers: Tensor, weight: Tensor) -> tuple[Tensor, dict]:
+    """MSE (Appendix C) on normalised latents + weighted centers (in cm), averaged over weighted nodes.
 
     Args:
-        adjacency: (B, m, m) bool from the dilated occupancy grids (constant within the step).
-        target_*: the encodings at t+1; weight: (B, m) float, 1 for nodes that count (0: padding,
-            the controlled node, nodes not visible in either frame).
+        latents/centers: (B, m, k)/(B, m, 3) predicted; target_*: the encodings at t+1;
+        weight: (B, m) float, 1 for nodes that count (0: padding, the controlled node, nodes not
+            visible in either frame).
     """
-    z, c, _ = net(graph, adjacency=adjacency, quasi_static=False)
-    zl = ((net.normalise(z) - net.normalise(target_latents)) ** 2).mean(-1)
-    cl = (((c - target_centers) / net.cfg.center_scale) ** 2).mean(-1)
+    zl = ((net.normalise(latents) - net.normalise(target_latents)) ** 2).mean(-1)
+    cl = (((centers - target_centers) / net.cfg.center_scale) ** 2).mean(-1)
     denom = weight.sum().clamp(min=1)
     latent_loss = (zl * weight).sum() / denom
     center_loss = (cl * weight).sum() / denom
     loss = latent_loss + net.cfg.center_loss_weight * center_loss
     return loss, {'latent_mse': float(latent_loss.detach()), 'center_mse_cm2': float(center_loss.detach())}
+
+
+def one_step_loss(net: PropagationNetwork, graph: GraphState, adjacency: Tensor, target_latents: Tensor,
+                  target_centers: Tensor, weight: Tensor) -> tuple[Tensor, dict]:
+    """One-step loss: :func:`prediction_loss` of one forward pass with A constant within the step.
+
+    Args:
+        adjacency: (B, m, m) bool from the dilated occupancy grids (constant within the step).
+    """
+    z, c, _ = net(graph, adjacency=adjacency, quasi_static=False)
+    return prediction_loss(net, z, c, target_latents, target_centers, weight)
+
+
+def carry_prediction(graph: GraphState, latents: Tensor, centers: Tensor) -> GraphState:
+    """The next step's graph with its free nodes replaced by this step's predictions (a rollout).
+
+    ``graph`` is the next step as observed (the controlled node already at t+1); every other node's
+    latent, center and start center become the predicted ones, so errors compound as at inference."""
+    free = graph.node_mask.clone()
+    free[torch.arange(len(free), device=free.device), graph.controlled] = False
+    f = free.unsqueeze(-1)
+    start = graph.centers if graph.start_centers is None else graph.start_centers
+    return GraphState(torch.where(f, latents, graph.latents), torch.where(f, centers, graph.centers),
+                      graph.controlled, graph.node_mask, torch.where(f, centers, start))

@@ -5,7 +5,9 @@
 2. Training pairs (t, t+1): the pusher's node is its encoding at t+1 (no action labels needed), the
    other nodes their encodings at t; targets are the encodings at t+1; A comes from the occupancy
    grids (the pusher's at t+1) dilated by a box kernel, constant within the step.
-3. Adam on the one-step MSE (normalised latents + centers in cm). Writes ``--out``/dynamics.pt,
+3. Adam on the one-step MSE (normalised latents + centers in cm), or with ``--rollout-steps K`` on the
+   mean MSE of K-step rollouts (a departure from the paper, measured: see ``rollout_loss``).
+   ``--init`` starts from a trained checkpoint (fine-tuning). Writes ``--out``/dynamics.pt,
    metrics.json and a loss curve PNG.
 """
 
@@ -24,14 +26,22 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, load_checkpoint, save_dynamics
+from nerfdyn_model.checkpoint import (
+    CheckpointError,
+    default_checkpoint,
+    load_checkpoint,
+    load_dynamics,
+    save_dynamics,
+)
 from nerfdyn_model.data import find_bags
 from nerfdyn_model.dynamics import (
     DynamicsConfig,
     GraphState,
     PropagationNetwork,
     adjacency_from_occupancy,
+    carry_prediction,
     one_step_loss,
+    prediction_loss,
 )
 from nerfdyn_model.latent_cache import LatentEpisode, build_cache, checkpoint_digest
 from nerfdyn_model.world_model import WorldModel
@@ -77,6 +87,7 @@ class PairSet:
         start_centers: (P, M, 3) every node at t (the pusher before its motion).
         adjacency: (P, M, M) bool (dilated, constant within the step); weight: (P, M) loss weights;
         controlled: (P,) the pusher's node; node_mask: (P, M).
+        next_pair: (P,) long, the pair (t+1, t+2) of the same episode, -1 where there is none.
     """
 
     latents: Tensor
@@ -88,6 +99,7 @@ class PairSet:
     controlled: Tensor
     node_mask: Tensor
     start_centers: Tensor
+    next_pair: Tensor
 
     def __len__(self) -> int:
         return self.latents.shape[0]
@@ -111,8 +123,8 @@ class PairSet:
 
 
 def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, kappa: float) -> PairSet:
-    rows = []
-    for p in paths:
+    rows, keys = [], []
+    for e, p in enumerate(paths):
         ep = LatentEpisode.load(p)
         a = ep.pusher_index
         if a < 0 or len(ep) < 2:
@@ -128,6 +140,7 @@ def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, ka
             w = (ep.visible[t] & ep.visible[t + 1]).astype(np.float32)
             w[a] = 0.0
             rows.append((z, c, ep.latents[t + 1], ep.centers[t + 1], o, w, a, ep.centers[t]))
+            keys.append((e, t))
     if not rows:
         raise ValueError('no training pairs (bags without a pusher or with single frames?)')
     M = max(r[0].shape[0] for r in rows)
@@ -153,7 +166,76 @@ def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, ka
         adjacency[i:i + len(chunk)] = adjacency_from_occupancy(occ, dilation)
     controlled = torch.tensor([r[6] for r in rows], dtype=torch.long)
     start = torch.from_numpy(np.stack([pad(r[7], (M, 3)) for r in rows]))
-    return PairSet(lat, cen, tl, tc, adjacency, weight, controlled, mask, start)
+    where = {k: i for i, k in enumerate(keys)}
+    next_pair = torch.tensor([where.get((e, t + 1), -1) for e, t in keys], dtype=torch.long)
+    return PairSet(lat, cen, tl, tc, adjacency, weight, controlled, mask, start, next_pair)
+
+
+def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int) -> list[tuple]:
+    """Roll the GNN out over ``steps`` consecutive pairs from each start pair, feeding its own predictions.
+
+    The pusher follows its encodings (as T(q) follows the commands at inference); A at each step is the
+    observed one, dilated (constant within the step, as in one-step training). A chain that reaches its
+    episode's end stops counting.
+    Returns per step (z, c, target_latents, target_centers, weight) with weight 0 past a chain's end.
+    """
+    idx, alive = start, torch.ones(len(start), dtype=torch.bool)
+    out: list[tuple] = []
+    for _ in range(steps):
+        graph, A, tl, tc, w = pairs.batch(idx)
+        if out:
+            graph = carry_prediction(graph, *out[-1][:2])
+        z, c, _ = net(graph, adjacency=A, quasi_static=False)
+        out.append((z, c, tl, tc, w * alive.unsqueeze(1)))
+        nxt = pairs.next_pair[idx]
+        alive = alive & (nxt >= 0)
+        idx = torch.where(nxt >= 0, nxt, idx)
+    return out
+
+
+def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int) -> tuple[Tensor, dict]:
+    """Mean :func:`prediction_loss` over a ``steps``-step rollout (``steps=1``: the one-step loss).
+
+    Why: one-step training never shows the GNN a pusher that has sunk into a box because the box was
+    moved too little the step before, so its rollouts lag (boxes moved ~0.6x their true displacement
+    over 10 steps). Trained on its own rollouts it learns to catch up."""
+    if steps == 1:
+        return one_step_loss(net, *pairs.batch(start))
+    losses, parts = [], []
+    for z, c, tl, tc, w in rollout(net, pairs, start, steps):
+        loss, p = prediction_loss(net, z, c, tl, tc, w)
+        losses.append(loss)
+        parts.append(p)
+    return torch.stack(losses).mean(), {k: sum(p[k] for p in parts) / steps for k in parts[0]}
+
+
+@torch.no_grad()
+def validate_rollout(net: PropagationNetwork, pairs: PairSet, steps: int, threshold: float = 0.01,
+                     batch: int = 512) -> dict:
+    """Center error (cm) after a ``steps``-step rollout from every start pair with a full chain, over the
+    nodes whose encoded center moved more than ``threshold`` m in xy along it, and 'stay still'."""
+    net.eval()
+    full = torch.ones(len(pairs), dtype=torch.bool)
+    idx = torch.arange(len(pairs))
+    first = pairs.centers.clone()
+    for _ in range(steps - 1):
+        nxt = pairs.next_pair[idx]
+        full &= nxt >= 0
+        idx = torch.where(nxt >= 0, nxt, idx)
+    starts = full.nonzero()[:, 0]
+    err, still = [], []
+    for i in range(0, len(starts), batch):
+        s = starts[i:i + batch]
+        _, c, _, tc, w = rollout(net, pairs, s, steps)[-1]
+        c0 = first[s]
+        moved = ((tc - c0)[..., :2].norm(dim=-1) > threshold) & (w > 0)
+        err.append(((c - tc).norm(dim=-1) * 100)[moved])
+        still.append(((c0 - tc).norm(dim=-1) * 100)[moved])
+    net.train()
+    e, st = (torch.cat(x) if x else torch.zeros(0) for x in (err, still))
+    return {'steps': steps, 'starts': len(starts), 'moved_nodes': len(e),
+            'moved_center_error_cm': float(e.mean()) if len(e) else float('nan'),
+            'moved_center_error_still_baseline_cm': float(st.mean()) if len(st) else float('nan')}
 
 
 @torch.no_grad()
@@ -201,6 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='fraction of each batch drawn from pairs where an object moved (pushes are rare)')
     p.add_argument('--push-threshold', type=float, default=0.005, help='xy motion (m) that counts as a push')
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
+    p.add_argument('--rollout-steps', type=int, default=1,
+                   help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
+    p.add_argument('--init', help='start from this dynamics checkpoint (fine-tuning; keeps its normalisation)')
+    p.add_argument('--val-rollout-steps', type=int, default=8,
+                   help='also validate the center error after rollouts this long (0 = off)')
     p.add_argument('--val-fraction', type=float, default=0.05)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=0)
@@ -213,12 +300,14 @@ def _plot(history: list[dict], path: Path) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    rollouts = [h for h in history if 'rollout' in h['val']]
+    fig, ax = plt.subplots(1, 3 if rollouts else 2, figsize=(13.5 if rollouts else 9, 3.2))
     steps = [h['step'] for h in history]
-    ax[0].semilogy(steps, [h['train_loss'] for h in history], label='train')
-    ax[0].semilogy(steps, [h['val']['loss'] for h in history], label='validation')
+    trained = [h for h in history if h['train_loss'] is not None]
+    ax[0].semilogy([h['step'] for h in trained], [h['train_loss'] for h in trained], label='train')
+    ax[0].semilogy(steps, [h['val']['loss'] for h in history], label='validation (one step)')
     ax[0].set_xlabel('step')
-    ax[0].set_title('one-step loss')
+    ax[0].set_title('training loss')
     ax[0].legend()
     ax[1].plot(steps, [h['val']['interacting_center_error_cm'] for h in history], label='GNN')
     ax[1].plot(steps, [h['val']['interacting_center_error_still_baseline_cm'] for h in history], '--',
@@ -226,30 +315,54 @@ def _plot(history: list[dict], path: Path) -> None:
     ax[1].set_xlabel('step')
     ax[1].set_title('one-step center error, contacts (cm)')
     ax[1].legend()
+    if rollouts:
+        r = [h['val']['rollout'] for h in rollouts]
+        ax[2].plot([h['step'] for h in rollouts], [x['moved_center_error_cm'] for x in r], label='GNN')
+        ax[2].plot([h['step'] for h in rollouts], [x['moved_center_error_still_baseline_cm'] for x in r], '--',
+                   label='stay still')
+        ax[2].set_xlabel('step')
+        ax[2].set_title(f'center error after {r[0]["steps"]} steps, moved boxes (cm)')
+        ax[2].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.rollout_steps < 1:
+        parser.error('--rollout-steps must be >= 1')
+    if args.val_rollout_steps < 0:
+        parser.error('--val-rollout-steps must be >= 0')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    init = None
     try:
         ckpt = Path(args.autoencoder) if args.autoencoder else default_checkpoint()
         ae, _ = load_checkpoint(ckpt)
         bags = find_bags(args.data)
+        if args.init:
+            init, init_extra = load_dynamics(args.init)
+            if init.cfg.adjacency != VARIANTS[args.variant].adjacency:
+                raise CheckpointError(f'{args.init}: adjacency {init.cfg.adjacency!r} is not the {args.variant} '
+                                      f'variant\'s {VARIANTS[args.variant].adjacency!r}')
+            if init.cfg.latent_dim != ae.cfg.latent_dim:
+                raise CheckpointError(f'{args.init}: latent_dim {init.cfg.latent_dim} != the autoencoder\'s '
+                                      f'{ae.cfg.latent_dim}')
+            if init_extra.get('autoencoder_sha256') not in (None, checkpoint_digest(ckpt)):
+                print(f'train_dynamics: warning: {args.init} was trained on another autoencoder', file=sys.stderr)
     except (CheckpointError, FileNotFoundError) as exc:
         print(f'train_dynamics: {exc}', file=sys.stderr)
         return 2
     cache = Path(args.cache) if args.cache else out.parent / 'latents' / Path(args.data[0]).name
     t0 = time.monotonic()
     paths = build_cache(ae, ckpt, bags, cache, progress=not args.quiet)
-    cfg = replace(VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
+    cfg = replace(init.cfg if init is not None else VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
                   **({'learning_rate': args.lr} if args.lr else {}),
                   **({'center_loss_weight': args.center_weight} if args.center_weight is not None else {}))
     wm = WorldModel(ae, kappa=cfg.occupancy_threshold)
@@ -264,16 +377,29 @@ def main(argv: list[str] | None = None) -> int:
         print('train_dynamics: a single bag: validating on the training pairs', file=sys.stderr)
     val = build_pairs(val_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold) if val_paths else train
     net = PropagationNetwork(cfg)
-    visible = train.weight.flatten() > 0
-    net.set_normalisation(train.target_latents.flatten(0, 1)[visible])
+    if init is not None:
+        net.load_state_dict(init.state_dict())
+    else:
+        visible = train.weight.flatten() > 0
+        net.set_normalisation(train.target_latents.flatten(0, 1)[visible])
     opt = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=args.steps, eta_min=cfg.learning_rate * 0.05)
     pushed = train.moved(args.push_threshold)
     inter = pushed.nonzero()[:, 0]
     calm = (~pushed).nonzero()[:, 0]
     print(f'train_dynamics: {len(train)} training pairs ({int(train.interacting.sum())} with contacts, '
-          f'{len(inter)} with a push), {len(val)} validation, variant {args.variant}, cache {cache}')
+          f'{len(inter)} with a push), {len(val)} validation, variant {args.variant}, '
+          f'{args.rollout_steps}-step loss, cache {cache}')
+
+    def validation() -> dict:
+        v = validate(net, val)
+        if args.val_rollout_steps:
+            v['rollout'] = validate_rollout(net, val, args.val_rollout_steps, args.push_threshold)
+        return v
+
     history: list[dict] = []
+    if init is not None:
+        history.append({'step': 0, 'train_loss': None, 'seconds': 0.0, 'val': validation()})
     t_train = time.monotonic()
     bar = tqdm(range(1, args.steps + 1), desc=f'train {args.variant}', disable=args.quiet)
     running = None
@@ -281,22 +407,22 @@ def main(argv: list[str] | None = None) -> int:
         n_inter = round(args.batch * args.push_share) if len(inter) else 0
         idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
                          calm[torch.randint(len(calm), (args.batch - n_inter,))]])
-        graph, A, tl, tc, w = train.batch(idx)
-        loss, parts = one_step_loss(net, graph, A, tl, tc, w)
+        loss, parts = rollout_loss(net, train, idx, args.rollout_steps)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         sched.step()
-        running = float(loss) if running is None else 0.98 * running + 0.02 * float(loss)
+        running = float(loss.detach()) if running is None else 0.98 * running + 0.02 * float(loss.detach())
         bar.set_postfix(loss=f'{running:.4f}', center=f'{parts["center_mse_cm2"]:.3f}')
         last = step == args.steps or (args.minutes and time.monotonic() - t_train > args.minutes * 60)
         if step % 200 == 0 or last:
             history.append({'step': step, 'train_loss': running, 'seconds': time.monotonic() - t_train,
-                            'val': validate(net, val)})
+                            'val': validation()})
         if last:
             break
     extra = {'autoencoder_sha256': checkpoint_digest(ckpt), 'steps': step, 'seed': args.seed,
-             'train_pairs': len(train), 'train_bags': len(train_paths)}
+             'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
+             'init': args.init}
     save_dynamics(out / 'dynamics.pt', net, extra)
     metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,

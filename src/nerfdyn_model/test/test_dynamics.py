@@ -14,9 +14,11 @@ from nerfdyn_model.dynamics import (
     GraphState,
     PropagationNetwork,
     adjacency_from_occupancy,
+    carry_prediction,
     dilate_occupancy,
     one_step_loss,
 )
+from nerfdyn_model.train_dynamics import PairSet, rollout, rollout_loss
 from nerfdyn_model.world_model import WorldModel
 
 
@@ -220,6 +222,56 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     _, extra = load_dynamics(out / "dynamics.pt")
     assert extra['steps'] == 400 and (out / 'loss.png').is_file()
     assert (tmp_path / 'latents' / bag_root.name / 'cache.json').is_file()
+
+    # fine-tuning on 3-step rollouts starts from those weights (its step-0 validation is the final one)
+    tuned = tmp_path / 'tuned'
+    rc = main(['--data', str(bag_root), '--out', str(tuned), '--autoencoder', str(ae_path), '--steps', '20',
+               '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01', '--init',
+               str(out / 'dynamics.pt'), '--rollout-steps', '3', '--val-rollout-steps', '2'])
+    assert rc == 0
+    tuned_hist = json.loads((tuned / 'metrics.json').read_text())['history']
+    assert tuned_hist[0]['step'] == 0
+    assert tuned_hist[0]['val']['loss'] == pytest.approx(hist[-1]['val']['loss'], rel=1e-5)
+    assert np.isfinite(tuned_hist[-1]['train_loss']) and tuned_hist[-1]['val']['rollout']['steps'] == 2
+    _, extra = load_dynamics(tuned / 'dynamics.pt')
+    assert extra['rollout_steps'] == 3 and extra['init'] == str(out / 'dynamics.pt')
+
+
+def _chain_pairs(k: int = 8, m: int = 3) -> PairSet:
+    """Three consecutive pairs of one episode (0 -> 1 -> 2), node 0 the pusher, all nodes touching."""
+    g = torch.Generator().manual_seed(1)
+    P = 3
+    weight = torch.ones(P, m)
+    weight[:, 0] = 0.0
+    return PairSet(torch.randn(P, m, k, generator=g), torch.rand(P, m, 3, generator=g) * 0.1,
+                   torch.randn(P, m, k, generator=g), torch.rand(P, m, 3, generator=g) * 0.1,
+                   ~torch.eye(m, dtype=torch.bool).expand(P, m, m).clone(), weight,
+                   torch.zeros(P, dtype=torch.long), torch.ones(P, m, dtype=torch.bool),
+                   torch.rand(P, m, 3, generator=g) * 0.1, torch.tensor([1, 2, -1]))
+
+
+def test_rollout_feeds_predictions_and_stops_at_the_episode_end():
+    net = _net()
+    pairs = _chain_pairs()
+    start = torch.tensor([0, 1])
+    one, _ = rollout_loss(net, pairs, start, 1)
+    assert torch.allclose(one, one_step_loss(net, *pairs.batch(start))[0])
+    steps = rollout(net, pairs, start, 3)
+    # step 2 from pair 0 runs on pair 1 with its free nodes replaced by step 1's predictions
+    g1, A1, *_ = pairs.batch(torch.tensor([1]))
+    carried = carry_prediction(g1, steps[0][0][:1], steps[0][1][:1])
+    assert torch.equal(carried.latents[0, 0], pairs.latents[1, 0])          # the pusher as observed
+    assert torch.equal(carried.latents[0, 1:], steps[0][0][0, 1:])
+    assert torch.equal(carried.start_centers[0, 1:], steps[0][1][0, 1:])
+    z2, c2, _ = net(carried, adjacency=A1, quasi_static=False)
+    assert torch.allclose(z2, steps[1][0][:1]) and torch.allclose(c2, steps[1][1][:1])
+    # the chain from pair 1 ends after pair 2: its third step does not count
+    weights = [s[4] for s in steps]
+    assert weights[1][1].sum() > 0 and weights[2][1].sum() == 0 and weights[2][0].sum() > 0
+    loss, parts = rollout_loss(net, pairs, start, 3)
+    assert torch.isfinite(loss) and parts['center_mse_cm2'] >= 0
+    loss.backward()
+    assert all(p.grad is not None for p in net.parameters())
 
 
 def test_latent_lattice_matches_exact_transform_on_shipped_model(bag):

@@ -20,6 +20,7 @@ planner_node:
     seed: 0
     steer: 0.9                             # P(an RRT action is a push-steered one, not random); 0 = the paper
     shortcut: true                         # straighten free-space pusher moves (checked with the model)
+    reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m: replan when an observed center is this far from the plan's

@@ -29,6 +29,8 @@ class MPCConfig:
     replan_threshold: float = 0.025  # m: max center deviation (any object) before replanning
     max_replans: int = 20
     pusher_weight: float = 0.5       # weight of the pusher in the tracking cost
+    reuse_plan: bool = True          # a replan first tries the rest of the old plan from the new state
+                                     # (kept if the model says it still solves; else a branch to grow on)
 
 
 @dataclass
@@ -82,8 +84,11 @@ class MPCController:
 
     def _replan(self, state) -> float:
         cfg = replace(self.rrt_cfg, seed=self.rrt_cfg.seed + 1000 * self.replans)
+        rest = None
+        if self.cfg.reuse_plan and self.plan is not None and self.index < len(self.plan.actions):
+            rest = self.plan.actions[self.index:]
         t0 = time.monotonic()
-        self.plan = LatentRRT(self.model, self.task, self.label_names, cfg).plan(state)
+        self.plan = LatentRRT(self.model, self.task, self.label_names, cfg).plan(state, seed_actions=rest)
         self.index = 0
         self.replans += 1
         dt = time.monotonic() - t0

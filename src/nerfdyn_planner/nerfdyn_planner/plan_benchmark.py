@@ -53,7 +53,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     rrt = RRTConfig(max_samples=args.max_samples, max_seconds=args.max_seconds, node_selection=selection,
                     seed=seed, batch=args.batch, **_given(args, 'steer', 'shortcut'))
     clock = {'now': 0.0}
-    mpc = MPCConfig(max_replans=args.max_replans, **_given(args, 'action_noise'))
+    mpc = MPCConfig(max_replans=args.max_replans, **_given(args, 'action_noise', 'reuse_plan'))
     session = PlanningSession(model, task, masker.table.names, rrt, mpc, clock=lambda: clock['now'],
                               **_given(args, 'place_pusher', 'goal_margin'))
     t0 = time.monotonic()
@@ -183,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "PlanningSession's (on)")
     p.add_argument('--action-noise', type=float,
                    help="MPC: direction noise (rad) of the tracking sequences; default: MPCConfig's")
+    p.add_argument('--reuse-plan', action=argparse.BooleanOptionalAction,
+                   help="MPC: a replan starts from the rest of the old plan; default: MPCConfig's (on)")
     p.add_argument('--goal-margin', type=float,
                    help="plan for goal regions shrunk by this much (m) on each side; default: PlanningSession's")
     p.add_argument('--max-pushes', type=int, default=60)
@@ -224,7 +226,7 @@ def merge(paths: list[str], out: Path) -> int:
 
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
-            'max_cycles', 'steer', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise')
+            'max_cycles', 'steer', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
     out = []
     for k in keys:
         if a.get(k) is None:               # runs from before the option existed, or its default

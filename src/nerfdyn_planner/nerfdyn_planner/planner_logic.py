@@ -133,7 +133,8 @@ def _pair(values: Mapping, name: str) -> tuple[float, float]:
 def settings_from_parameters(values: Mapping) -> PlannerSettings:
     """Build and cross-check the configs from planner_node's parameter values.
 
-    Keys: max_samples, max_seconds, rrt_batch, seed, steer, shortcut, replan_threshold, max_replans, workspace_min,
+    Keys: max_samples, max_seconds, rrt_batch, seed, steer, shortcut, replan_threshold, max_replans, reuse_plan,
+    workspace_min,
     workspace_max, workspace_margin, push_height, max_step, max_observation_age_s, command_settle_s,
     observation_timeout_s, pusher_tolerance. Raises ``ValueError`` naming the parameter at fault.
     The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
@@ -157,7 +158,8 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
         raise ValueError(f'parameter replan_threshold: must be > 0 m, got {values["replan_threshold"]}')
     if int(values['max_replans']) < 1:
         raise ValueError(f'parameter max_replans: must be >= 1, got {values["max_replans"]}')
-    mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']))
+    mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']),
+                    reuse_plan=bool(values['reuse_plan']))
     try:
         loop = LoopConfig(command_settle_s=float(values['command_settle_s']),
                           observation_timeout_s=float(values['observation_timeout_s']),

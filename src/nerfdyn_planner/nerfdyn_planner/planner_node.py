@@ -72,6 +72,7 @@ from nerfdyn_perception.image_codec import ImageRejected
 from nerfdyn_perception.masks import TableError, load_object_table
 from nerfdyn_perception.node_stats import ERROR, OK, RateLimiter
 from nerfdyn_perception.observation_subscriber import DEFAULT_LABELS_TOPIC, ObservationSubscriber, SubscriberError
+from nerfdyn_planner.mpc import MPCConfig
 from nerfdyn_planner.planner_logic import (
     CycleAborted,
     InterruptibleModel,
@@ -126,6 +127,9 @@ PARAMETERS: dict[str, tuple] = {
                                'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
+    'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '
+                                         '(kept if the model says it still solves the task; else the search grows '
+                                         'on from it)', {}),
     'goal_margin': (GOAL_MARGIN, 'plan for goal regions shrunk by this much (m) on each side: the model\'s centers are '
                           '~1 cm off, and a box pushed just inside a region may be just outside', _floats(0.0, 0.1)),
     'place_pusher': (True, 'put the pusher node where the robot has it (its last reached command or measured pose), '

@@ -321,8 +321,14 @@ class LatentRRT:
         return new_states, np.stack(new_actions), np.stack(new_com), T - len(new_actions)
 
     # ----------------------------------------------------------------- search
-    def plan(self, root) -> PlanResult:
-        """Grow the tree from ``root`` until the goal cost is 0 or a budget runs out."""
+    def plan(self, root, seed_actions: np.ndarray | None = None) -> PlanResult:
+        """Grow the tree from ``root`` until the goal cost is 0 or a budget runs out.
+
+        ``seed_actions`` (T, 2), e.g. the unexecuted rest of the previous plan, are rolled out from the
+        root first and their states become a branch of the tree (plan reuse on replanning, as in
+        execution-extended RRT): if the model says they still solve the task, the search is over at
+        once; otherwise the search grows on from the branch as from any other node. The branch stops
+        where a step would push an object toward the border."""
         cfg = self.cfg
         t0 = time.monotonic()
         labels = tuple(int(k) for k in root.labels.tolist())
@@ -356,6 +362,24 @@ class LatentRRT:
 
         violation = np.zeros(cap)
         violation[0] = border_violation(com[:1])[0]
+        seeded = 0
+        if seed_actions is not None and solved_at < 0:
+            for act in np.asarray(seed_actions, np.float64)[:cfg.max_samples - 1]:
+                child = self.model.step_batch([states[N - 1]], torch.as_tensor(act[None], dtype=torch.float32))[0]
+                expansions += 1
+                c = child.com[None, :, :2].cpu().numpy()
+                v = border_violation(c)[0]
+                if v > violation[N - 1] + 1e-4:
+                    break
+                cost, dist = goal_cost(c)
+                violation[N], com[N], parent[N], actions[N] = v, c[0], N - 1, act
+                costs[N], dists[N] = cost[0], dist[0]
+                states.append(child)
+                N += 1
+                seeded += 1
+                if cost[0] == 0 and not goal_cost.missing:
+                    solved_at = N - 1
+                    break
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
@@ -397,6 +421,7 @@ class LatentRRT:
         if cfg.shortcut and solved_at >= 0:
             plan_states, plan_actions, plan_com, saved = self.shortcut(plan_states, plan_actions, plan_com, pusher)
         stats = {'pruned': pruned, 'min_cost': int(costs[:N].min()), 'missing_goal_objects': goal_cost.missing,
+                 'seeded_steps': seeded, 'solved_by_seed': bool(0 < solved_at <= seeded),
                  'shortcut_steps': saved, 'seconds_total': time.monotonic() - t0}
         return PlanResult(solved_at >= 0, plan_actions, plan_com, plan_com[:, pusher], plan_states,
                           int(costs[end]), N, expansions, seconds, labels, stats)

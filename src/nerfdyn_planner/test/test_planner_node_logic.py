@@ -39,7 +39,7 @@ from nerfdyn_planner.tasks import GoalRegion, Task
 
 PARAMS = {
     'max_samples': 200, 'max_seconds': 5.0, 'rrt_batch': 8, 'seed': 3, 'steer': 0.25, 'shortcut': True,
-    'replan_threshold': 0.02, 'max_replans': 7,
+    'replan_threshold': 0.02, 'max_replans': 7, 'reuse_plan': False,
     'workspace_min': [-0.2, -0.2], 'workspace_max': [0.2, 0.2], 'workspace_margin': 0.0, 'push_height': 0.045,
     'max_step': 0.0195, 'max_observation_age_s': 1.0, 'command_settle_s': 0.4, 'observation_timeout_s': 2.0,
     'pusher_tolerance': 0.005,
@@ -53,7 +53,7 @@ def test_settings_from_parameters():
     assert (s.rrt.steer, s.rrt.shortcut) == (0.25, True)
     assert s.rrt.step == s.envelope.max_step == 0.0195      # planned steps are what the envelope lets through
     assert s.rrt.workspace_min == s.envelope.workspace_min == (-0.2, -0.2)
-    assert (s.mpc.replan_threshold, s.mpc.max_replans) == (0.02, 7)
+    assert (s.mpc.replan_threshold, s.mpc.max_replans, s.mpc.reuse_plan) == (0.02, 7, False)
     assert s.envelope.push_height == 0.045 and s.envelope.max_observation_age_s == 1.0
     assert s.loop == LoopConfig(0.4, 2.0, 1.0, 0.005)
 

@@ -132,6 +132,41 @@ def test_mpc_closes_the_loop_on_the_toy_world():
     assert mpc.replans >= 1
 
 
+def test_seeded_plan_is_kept_when_it_still_solves_and_grown_on_when_not():
+    """Plan reuse: a seed that reaches the goal in the model is the plan, with no search; one that falls
+    short becomes a branch the search continues from, so it needs fewer new nodes than a fresh tree."""
+    model = ToyPushModel()
+    root = _state((-0.10, 0.0), (-0.04, 0.0))
+    cfg = RRTConfig(max_samples=4000, max_seconds=30, seed=0, shortcut=False)
+    push = np.tile([0.02, 0.0], (10, 1))                       # straight through the disc into the region
+    kept = LatentRRT(model, _one_object_task(), NAMES, cfg).plan(root, seed_actions=push)
+    assert kept.solved and kept.stats['solved_by_seed']
+    assert kept.expansions == kept.stats['seeded_steps'] == len(kept.actions) <= 10
+    assert np.allclose(kept.actions, push[:len(kept.actions)])
+    short = LatentRRT(model, _one_object_task(), NAMES, cfg).plan(root, seed_actions=push[:5])
+    assert short.solved and not short.stats['solved_by_seed'] and short.stats['seeded_steps'] == 5
+    fresh = [LatentRRT(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=s,
+                                                                    shortcut=False)).plan(root) for s in range(3)]
+    seeded = [LatentRRT(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=s,
+                                                                     shortcut=False)).plan(root, seed_actions=push[:5])
+              for s in range(3)]
+    assert np.median([r.tree_size for r in seeded]) < np.median([r.tree_size for r in fresh])
+
+
+def test_mpc_replans_from_the_rest_of_its_plan():
+    """After a deviation the controller's new search starts from the old plan's unexecuted actions."""
+    model = ToyPushModel()
+    mpc = MPCController(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=0),
+                        MPCConfig(candidates=1, replan_threshold=0.01))
+    s = _state((-0.10, 0.0), (-0.04, 0.0))
+    d = mpc.step(s)
+    assert d.status == 'replanned' and mpc.plans[-1]['seeded_steps'] == 0
+    s = model.step_batch([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    s.com[1, 1] += 0.02                                        # the disc slid sideways: the plan is off
+    d = mpc.step(s)
+    assert d.status == 'replanned' and mpc.plans[-1]['seeded_steps'] > 0
+
+
 class _ToySession:
     """ToyPushModel with an ``encode_observation`` that reads the state off a fake observation."""
 
