@@ -114,6 +114,20 @@ class PairSet:
         """(P,) bool: pairs where some free node has an incoming edge."""
         return (self.adjacency & (self.weight > 0).unsqueeze(2)).flatten(1).any(1)
 
+    def chain(self, start: Tensor, steps: int) -> tuple[list[Tensor], list[Tensor]]:
+        """The pairs of ``steps`` consecutive steps from each start pair (B,): per step the pair indices
+        (B,) and whether the chain is still inside its episode (B,) bool (past its end the index stays on
+        the episode's last pair)."""
+        idx, alive = start, torch.ones(len(start), dtype=torch.bool)
+        indices, alives = [], []
+        for _ in range(steps):
+            indices.append(idx)
+            alives.append(alive)
+            nxt = self.next_pair[idx]
+            alive = alive & (nxt >= 0)
+            idx = torch.where(nxt >= 0, nxt, idx)
+        return indices, alives
+
     def moved(self, threshold: float) -> Tensor:
         """(P,) bool: pairs where some free node's encoded center moves more than ``threshold`` m in xy
         (a push happened; read off the encodings, no labels)."""
@@ -179,17 +193,13 @@ def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int) 
     episode's end stops counting.
     Returns per step (z, c, target_latents, target_centers, weight) with weight 0 past a chain's end.
     """
-    idx, alive = start, torch.ones(len(start), dtype=torch.bool)
     out: list[tuple] = []
-    for _ in range(steps):
+    for idx, alive in zip(*pairs.chain(start, steps), strict=True):
         graph, A, tl, tc, w = pairs.batch(idx)
         if out:
             graph = carry_prediction(graph, *out[-1][:2])
         z, c, _ = net(graph, adjacency=A, quasi_static=False)
         out.append((z, c, tl, tc, w * alive.unsqueeze(1)))
-        nxt = pairs.next_pair[idx]
-        alive = alive & (nxt >= 0)
-        idx = torch.where(nxt >= 0, nxt, idx)
     return out
 
 
@@ -199,8 +209,6 @@ def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: 
     Why: one-step training never shows the GNN a pusher that has sunk into a box because the box was
     moved too little the step before, so its rollouts lag (boxes moved ~0.6x their true displacement
     over 10 steps). Trained on its own rollouts it learns to catch up."""
-    if steps == 1:
-        return one_step_loss(net, *pairs.batch(start))
     losses, parts = [], []
     for z, c, tl, tc, w in rollout(net, pairs, start, steps):
         loss, p = prediction_loss(net, z, c, tl, tc, w)
@@ -215,19 +223,13 @@ def validate_rollout(net: PropagationNetwork, pairs: PairSet, steps: int, thresh
     """Center error (cm) after a ``steps``-step rollout from every start pair with a full chain, over the
     nodes whose encoded center moved more than ``threshold`` m in xy along it, and 'stay still'."""
     net.eval()
-    full = torch.ones(len(pairs), dtype=torch.bool)
-    idx = torch.arange(len(pairs))
-    first = pairs.centers.clone()
-    for _ in range(steps - 1):
-        nxt = pairs.next_pair[idx]
-        full &= nxt >= 0
-        idx = torch.where(nxt >= 0, nxt, idx)
-    starts = full.nonzero()[:, 0]
+    _, alive = pairs.chain(torch.arange(len(pairs)), steps)
+    starts = alive[-1].nonzero()[:, 0]
     err, still = [], []
     for i in range(0, len(starts), batch):
         s = starts[i:i + batch]
         _, c, _, tc, w = rollout(net, pairs, s, steps)[-1]
-        c0 = first[s]
+        c0 = pairs.centers[s]
         moved = ((tc - c0)[..., :2].norm(dim=-1) > threshold) & (w > 0)
         err.append(((c - tc).norm(dim=-1) * 100)[moved])
         still.append(((c0 - tc).norm(dim=-1) * 100)[moved])

@@ -362,23 +362,33 @@ class LatentRRT:
 
         violation = np.zeros(cap)
         violation[0] = border_violation(com[:1])[0]
+
+        def add(state, c: np.ndarray, cost: int, dist: float, v: float, par: int, act: np.ndarray) -> bool:
+            """Insert a child (its centers c (m, 2), cost, distance, border violation v) of node ``par``; a
+            child that pushes an object (further) toward the border is pruned (False); one whose parent
+            is already there (the observation) may still move it back."""
+            nonlocal N, solved_at
+            if v > violation[par] + 1e-4:
+                return False
+            violation[N], com[N], parent[N], actions[N] = v, c, par, act
+            costs[N], dists[N] = cost, dist
+            states.append(state)
+            if cost == 0 and not goal_cost.missing and solved_at < 0:
+                solved_at = N
+            N += 1
+            return True
+
         seeded = 0
         if seed_actions is not None and solved_at < 0:
             for act in np.asarray(seed_actions, np.float64)[:cfg.max_samples - 1]:
                 child = self.model.step_batch([states[N - 1]], torch.as_tensor(act[None], dtype=torch.float32))[0]
                 expansions += 1
                 c = child.com[None, :, :2].cpu().numpy()
-                v = border_violation(c)[0]
-                if v > violation[N - 1] + 1e-4:
-                    break
                 cost, dist = goal_cost(c)
-                violation[N], com[N], parent[N], actions[N] = v, c[0], N - 1, act
-                costs[N], dists[N] = cost[0], dist[0]
-                states.append(child)
-                N += 1
+                if not add(child, c[0], cost[0], dist[0], border_violation(c)[0], N - 1, act):
+                    break
                 seeded += 1
-                if cost[0] == 0 and not goal_cost.missing:
-                    solved_at = N - 1
+                if solved_at >= 0:
                     break
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
@@ -395,20 +405,11 @@ class LatentRRT:
             expansions += B
             child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
             child_cost, child_dist = goal_cost(child_com)
-            # a child that pushes an object (further) toward the border is pruned; one that starts there
-            # (the observation) may still move it back
             child_violation = border_violation(child_com)
             for b in range(B):
-                if child_violation[b] > violation[chosen[b]] + 1e-4:
+                if not add(children[b], child_com[b], child_cost[b], child_dist[b], child_violation[b], chosen[b],
+                           acts[b]):
                     pruned += 1
-                    continue
-                violation[N] = child_violation[b]
-                com[N], parent[N], actions[N] = child_com[b], chosen[b], acts[b]
-                costs[N], dists[N] = child_cost[b], child_dist[b]
-                states.append(children[b])
-                if child_cost[b] == 0 and not goal_cost.missing and solved_at < 0:
-                    solved_at = N
-                N += 1
         seconds = time.monotonic() - t0
         end = solved_at if solved_at >= 0 else int(np.lexsort((dists[:N], costs[:N]))[0])
         path = []
