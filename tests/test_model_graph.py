@@ -66,7 +66,14 @@ def test_sim_mask_model_graph(ros_graph, graph_client):
 
     graph_client.spin_until(lambda: len(with_ground_truth()) >= 2 and renders and len(latents) >= 2 and scenes,
                             timeout=30, what='two encodings with ground truth and a rendering')
-    graph_client.spin_for(0.6)   # one more diagnostics period
+
+    def model_status():
+        statuses = [s for arr in diags for s in arr.status if s.name == 'model_node']
+        return {kv.key: kv.value for kv in statuses[-1].values} if statuses else {}
+
+    # the diagnostics that count both encodings (a fixed wait raced the diagnostics timer under load)
+    graph_client.spin_until(lambda: int(model_status().get('encodings', 0)) >= 2, timeout=10,
+                            what='model_node diagnostics counting two encodings')
 
     # one center per visible object (the pusher and the 4 boxes), in the latents' order, within 3 cm
     scene = yaml.safe_load(scenes[-1].data)
@@ -93,9 +100,8 @@ def test_sim_mask_model_graph(ros_graph, graph_client):
     rgb = decode_color(r).rgb()
     assert (rgb.max(axis=-1) > 40).mean() > 0.02, 'the rendering is (nearly) all black'
 
-    status = [s for arr in diags for s in arr.status if s.name == 'model_node'][-1]
-    values = {kv.key: kv.value for kv in status.values}
-    assert int(values['encodings']) >= 2 and values['errors'] == '0', (status.message, values)
+    values = model_status()
+    assert int(values['encodings']) >= 2 and values['errors'] == '0', values
     assert values['objects_seen'] == '5' and float(values['last_encode_ms']) > 0
 
     # bad input is counted, never a crash: a mono8 "camera image" and a label image of the wrong size
