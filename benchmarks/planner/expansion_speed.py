@@ -45,13 +45,16 @@ def observations(n_tasks: int, objects: int):
     return out, masker.table.names
 
 
-def measure(wm: WorldModel, scenes, names, samples: int, batch: int) -> dict:
+def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: bool = False) -> dict:
+    """Expansions/s of one plan per scene; ``replan``: of a second plan (another seed) from the same
+    encoding, whose pusher memo the first plan filled — as a closed loop's replans with a kept template."""
     rates, trees = [], []
     for i, (task, obs) in enumerate(scenes):
         root = wm.encode_observation(obs)
         # a run that solves its task stops early: the rate is per expansion either way
-        cfg = RRTConfig(max_samples=samples, max_seconds=600, batch=batch, seed=i)
-        res = LatentRRT(wm, task, names, cfg).plan(root)
+        for seed in ((i, 100 + i) if replan else (i,)):
+            cfg = RRTConfig(max_samples=samples, max_seconds=600, batch=batch, seed=seed)
+            res = LatentRRT(wm, task, names, cfg).plan(root)
         rates.append(res.expansions_per_second)
         trees.append(res.tree_size)
     return {'expansions_per_second_median': float(np.median(rates)), 'runs': [float(r) for r in rates],
@@ -78,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
             key = f'cpu_threads{threads}_batch{batch}'
             results[key] = measure(WorldModel(ae, net), scenes, names, args.samples, batch)
             print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
+        key = f'cpu_threads{threads}_batch16_replan'
+        results[key] = measure(WorldModel(ae, net), scenes, names, args.samples, 16, replan=True)
+        print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s (second plan, warm '
+              'pusher memo)', flush=True)
         key = f'paper_threads{threads}_batch16'
         results[key] = measure(WorldModel(paper_ae, paper_net), scenes[:1], names, args.paper_samples, 16)
         print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s (untrained weights)', flush=True)

@@ -5,12 +5,15 @@ hull box, plus what is derived from them and cached — the occupancy grid [σ(X
 center of mass x_com(z_j). The pusher is the controlled object: an action is a planar translation
 of it. T(q)[z_a] is computed by warping the pusher's Φ-input volume stored at encoding time (one
 grid_sample + Φ instead of re-projecting the images) and memoised per pusher offset (quantised to
-``offset_quantum``), so a tree that revisits an offset pays nothing. Objects whose latent did not
-change keep their occupancy and center; only nodes the GNN touched are decoded again.
+``offset_quantum``), so a tree that revisits an offset pays nothing; states placed with the same
+pusher template (``place_pusher``) share that memo across observations, so replans reuse it. Objects
+whose latent did not change keep their occupancy and center; only nodes the GNN touched are decoded
+again.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -30,8 +33,9 @@ class PusherModel:
 
     Attributes:
         volume: (1, C, D, H, W) Φ's input for the pusher; latent/center/box as encoded.
-        memo: 'latent': latent-lattice offset (integers) → (k,) latent; 'occupancy': (fine offset,
-            lattice offset) → (D, H, W) grid.
+        memo: 'latent': latent-lattice offset (integers) → (k,) latent (bounded by the workspace's
+            lattice); 'occupancy': (fine offset, lattice offset) → (D, H, W) grid, the oldest entries
+            dropped beyond ``max_occupancy_memo`` (8 KB each on the cpu grid).
     """
 
     volume: Tensor
@@ -39,6 +43,7 @@ class PusherModel:
     center: Tensor
     box: Tensor
     memo: dict = field(default_factory=dict)
+    max_occupancy_memo: int = 8192
 
 
 @dataclass
@@ -211,8 +216,15 @@ class WorldModel:
         todo = list({(fine_keys[i], coarse_keys[i]): i for i in todo}.values())
         if todo:
             occ = self.decode_occupancy(z[todo], centers[todo], boxes[todo])
-            occ_memo.update({(fine_keys[i], coarse_keys[i]): occ[j] for j, i in enumerate(todo)})
-        occ = torch.stack([occ_memo[(fine_keys[i], coarse_keys[i])] for i in range(len(fine_keys))])
+            fresh = {(fine_keys[i], coarse_keys[i]): occ[j] for j, i in enumerate(todo)}
+        else:
+            fresh = {}
+        occ = torch.stack([occ_memo[key] if key in occ_memo else fresh[key]
+                           for key in zip(fine_keys, coarse_keys, strict=True)])
+        if self.cache and fresh:
+            occ_memo.update(fresh)
+            for key in list(itertools.islice(occ_memo, max(0, len(occ_memo) - pm.max_occupancy_memo))):
+                del occ_memo[key]          # oldest first: a long session's memo stays bounded
         return z, centers, boxes, occ
 
     @torch.no_grad()

@@ -192,6 +192,23 @@ def test_step_moves_the_pusher_by_the_action(world, frames):
     assert {k: len(v) for k, v in s0.pusher_model.memo.items()} == n and n['latent'] >= 1
 
 
+def test_pusher_occupancy_memo_stays_bounded_and_keeps_serving(world, frames):
+    wm = world(True)
+    s0 = wm.encode_frame(frames[0])
+    pm = s0.pusher_model
+    pm.max_occupancy_memo = 3
+    offsets = torch.tensor([[0.001 * i, 0.0, 0.0] for i in range(6)])
+    _, _, _, occ = wm.transformed_pusher(pm, offsets)
+    assert len(pm.memo['occupancy']) == 3                       # the oldest were dropped
+    def key(o, quantum):
+        return tuple(torch.round(o / quantum).long().tolist())
+
+    keys = [(key(o, wm.quantum), key(o, wm.latent_quantum)) for o in offsets]
+    assert list(pm.memo['occupancy']) == keys[3:]
+    _, _, _, again = wm.transformed_pusher(pm, offsets)        # dropped ones are decoded again, the same
+    assert torch.equal(occ, again) and len(pm.memo['occupancy']) == 3
+
+
 def test_warped_volume_equals_reprojected_transform(model, frames):
     """T(q) from the stored feature volume = T(q) from re-projecting the images, for voxel-sized shifts."""
     from nerfdyn_model.train_autoencoder import frame_tensors

@@ -7,8 +7,9 @@ goal); the node to expand is the one whose predicted centers are nearest to g; t
 (a planar pusher translation of ``step`` meters) or, with probability ``steer``, steered: round the
 object the target pushes, onto the line behind it, then through it toward its goal (our addition; the
 paper's search is ``steer=0``); the model predicts the child; the sparse goal cost (objects outside
-their regions) comes from the model's own predicted centers. Once solved, the path's free-space pusher
-moves are straightened where the model confirms no object moves (``shortcut``). Nothing here reads
+their regions) comes from the model's own predicted centers. After the search, the path's free-space
+pusher moves (to the solution, or to the best node when unsolved) are straightened where the model
+confirms no object moves (``shortcut``). Nothing here reads
 simulator ground truth. Expansions run in batches (one batched model call per ``batch`` children).
 
 The model is anything with ``step_batch(states, actions (B, 2)) -> states`` whose states carry
@@ -419,7 +420,7 @@ class LatentRRT:
             i = parent[i]
         path.reverse()
         plan_states, plan_actions, plan_com, saved = [states[i] for i in path], actions[path[1:]], com[path], 0
-        if cfg.shortcut and solved_at >= 0:
+        if cfg.shortcut:                 # a solution's path, or the path to the best node when unsolved
             plan_states, plan_actions, plan_com, saved = self.shortcut(plan_states, plan_actions, plan_com, pusher)
         stats = {'pruned': pruned, 'min_cost': int(costs[:N].min()), 'missing_goal_objects': goal_cost.missing,
                  'seeded_steps': seeded, 'solved_by_seed': bool(0 < solved_at <= seeded),

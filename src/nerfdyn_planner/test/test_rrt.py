@@ -264,6 +264,21 @@ def test_shortcut_straightens_free_moves_and_keeps_the_pushes():
     assert np.allclose(replayed, new_com, atol=1e-6)
 
 
+def test_unsolved_plan_to_the_best_node_is_shortcut_too():
+    """No budget to search: the plan is the seeded zig-zag approach and 3 pushes that leave the disc short
+    of its goal. Its approach is straightened all the same, and it ends where it did."""
+    model = ToyPushModel()
+    root = _state((-0.2 + 0.04, 0.0), (0.04, 0.0))
+    seed = np.array([np.array([0.012, 0.016]), np.array([0.012, -0.016])] * 5 + [np.array([0.02, 0.0])] * 3)
+    plans = [LatentRRT(model, _one_object_task(), NAMES, RRTConfig(max_samples=len(seed) + 1, shortcut=on))
+             .plan(root, seed_actions=seed) for on in (False, True)]
+    assert not any(p.solved for p in plans) and all(p.cost == 1 for p in plans)
+    assert len(plans[0].actions) == 13 and plans[1].stats['shortcut_steps'] == 3 and len(plans[1].actions) == 10
+    assert np.allclose(plans[0].com_path[-1], plans[1].com_path[-1], atol=1e-6)
+    _, replayed = _rollout(model, root, plans[1].actions)
+    assert np.allclose(replayed, plans[1].com_path, atol=1e-6)
+
+
 def test_shortcut_refuses_a_straight_line_through_an_object():
     """The pusher goes round a disc; the straight line would push it, so the detour stays (or is split)."""
     model = ToyPushModel()
@@ -330,6 +345,14 @@ def test_session_plans_from_the_pusher_where_the_robot_has_it():
     session.cycle(_Obs(clean), now_s=11.0, observation_stamp_s=11.0)
     session.cycle(_Obs(seen), now_s=12.0, observation_stamp_s=12.0)
     assert model.templates[1:] == ['clean view', 'clean view']      # the clean latent is kept
+    later = _state((-0.1, 0.001), (-0.04, 0.0))                   # another clean view does not replace it:
+    later.pusher_model = 'later clean view'                       # the first one's memo serves every replan
+    session.cycle(_Obs(later), now_s=13.0, observation_stamp_s=13.0)
+    assert model.templates[-1] == 'clean view'
+    session.reset()
+    session.set_pusher_position([-0.1, 0.0, 0.045])
+    session.cycle(_Obs(later), now_s=14.0, observation_stamp_s=14.0)
+    assert model.templates[-1] == 'later clean view'                # a new attempt starts afresh
     off = PlanningSession(_PlacingToy(), _one_object_task(), NAMES, RRTConfig(max_samples=300), place_pusher=False)
     off.set_pusher_position([-0.12, 0.0, 0.045])
     assert off.cycle(_Obs(seen), now_s=10.0, observation_stamp_s=10.0).pusher_error is None
