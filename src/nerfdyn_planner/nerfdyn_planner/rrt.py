@@ -49,6 +49,9 @@ class RRTConfig:
                                           # model confirms move no object (path smoothing after the search)
     free_motion: float = 0.002            # m: an object moving less than this in a step is not being pushed
     goal_bias: float = 0.5                # P(target pushes one object toward its goal, pusher behind it)
+    progress_quantile: float = 1.0        # the low-cost reference nodes of goal-biased targets: those of the
+                                          # lowest cost within this quantile of distance to the goals (1: all of
+                                          # the lowest cost; smaller is greedier, extending the best progress)
     uniform_pusher: float = 0.2           # P(the pusher's target coordinate is uniform in the workspace)
     behind_distance: tuple[float, float] = (0.03, 0.07)   # pusher distance behind the object's center; with a
                                           # model that knows footprints, added to the touching distance instead
@@ -70,6 +73,8 @@ class RRTConfig:
             raise ValueError('max_samples, batch, max_seconds and step must be positive')
         if not 0.0 <= self.steer <= 1.0:
             raise ValueError(f'steer is a probability in [0, 1], got {self.steer}')
+        if not 0.0 < self.progress_quantile <= 1.0:
+            raise ValueError(f'progress_quantile must be in (0, 1], got {self.progress_quantile}')
 
 
 @dataclass
@@ -143,15 +148,19 @@ class LatentRRT:
         return np.asarray(self.cfg.workspace_min) + margin, np.asarray(self.cfg.workspace_max) - margin
 
     def sample_targets(self, com: np.ndarray, costs: np.ndarray, n: int, pusher: int,
-                       goal_cost: GoalCost) -> tuple[np.ndarray, np.ndarray]:
-        """n targets (n, m, 2) in CoM space, given the tree's centers com (N, m, 2) and costs (N,), and
-        for each the index of the object it pushes toward its goal (n,) (-1: a uniform target)."""
+                       goal_cost: GoalCost, dists: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """n targets (n, m, 2) in CoM space, given the tree's centers com (N, m, 2), costs (N,) and
+        distances to the goals (N,), and for each the index of the object it pushes toward its goal (n,)
+        (-1: a uniform target)."""
         cfg, rng = self.cfg, self.rng
         N, m, _ = com.shape
         lo, hi = self._lo_hi(cfg.pusher_margin)
         targets = np.empty((n, m, 2))
         pushed = np.full(n, -1, np.int64)
         best = np.flatnonzero(costs == costs.min())
+        if cfg.progress_quantile < 1.0 and dists is not None and len(best) > 1:
+            near = dists[best]
+            best = best[near <= np.quantile(near, cfg.progress_quantile)]
         for b in range(n):
             # a reference configuration: a low-cost node half of the time, else any node
             ref = com[rng.choice(best) if rng.random() < 0.5 else rng.integers(N)]
@@ -394,7 +403,7 @@ class LatentRRT:
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
-                targets, pushed = self.sample_targets(com[:N], costs[:N], B, pusher, goal_cost)
+                targets, pushed = self.sample_targets(com[:N], costs[:N], B, pusher, goal_cost, dists[:N])
                 d = (((com[None, :N] - targets[:, None]) ** 2).sum(-1) * weights).sum(-1)   # (B, N)
                 chosen = d.argmin(1)
             else:

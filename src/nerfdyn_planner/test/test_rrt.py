@@ -105,6 +105,33 @@ def test_control_tree_needs_more_samples_than_rrt():
     assert sizes['nearest'] < sizes['random']
 
 
+def test_progress_quantile_draws_reference_nodes_from_the_best_progress():
+    """100 nodes of equal cost: yellow sits in its goal at a position that names the node, blue is outside
+    at a distance that grows with the node. Goal-biased targets keep the reference node's yellow, so
+    they show which nodes were drawn: with a 10 % quantile, the low-cost half are the 10 closest."""
+    task = Task({'blue': GoalRegion('blue', 0.1, 0.1, 0.18, 0.18),
+                 'yellow': GoalRegion('yellow', -0.2, -0.2, 0.2, 0.0)})
+    gc = GoalCost(task, (1, 2, 3), NAMES)
+    N = 100
+    com = np.zeros((N, 3, 2))
+    com[:, 1] = np.stack([np.linspace(0.08, -0.1, N), np.full(N, 0.05)], 1)       # blue, farther with i
+    com[:, 2] = np.stack([np.linspace(-0.1, 0.1, N), np.full(N, -0.1)], 1)        # yellow: x names the node
+    costs, dists = gc(com)
+    assert np.all(costs == 1) and np.all(np.diff(dists) > 0)
+
+    def drawn(quantile):
+        rrt = LatentRRT(None, task, NAMES, RRTConfig(goal_bias=1.0, uniform_pusher=0.0, progress_quantile=quantile))
+        targets, pushed = rrt.sample_targets(com, costs, 400, 0, gc, dists)
+        assert np.all(pushed == 1)
+        return np.abs(targets[:, None, 2, 0] - com[None, :, 2, 0]).argmin(1)
+
+    greedy, uniform = drawn(0.1), drawn(1.0)
+    assert 0.45 < np.mean(greedy < 10) < 0.65                 # half the draws: the 10 closest (+ any node's 10 %)
+    assert np.mean(uniform < 10) < 0.2
+    with pytest.raises(ValueError, match='progress_quantile'):
+        RRTConfig(progress_quantile=0.0)
+
+
 def test_two_objects_solved():
     model = ToyPushModel()
     root = _state((0.0, -0.15), (-0.05, -0.05), (0.06, -0.04))
