@@ -95,6 +95,9 @@ class VolumeEncoder(nn.Module):
 
     def forward(self, volume: Tensor) -> Tensor:
         """volume (m, C, D, H, W) → (m, k)."""
+        # channels-last convolutions: 1.5x faster on this CPU, forward and backward (same values, the
+        # flatten reads them in the logical C, D, H, W order)
+        volume = volume.contiguous(memory_format=torch.channels_last_3d)
         return self.dense(self.convs(volume).flatten(1))
 
 
@@ -171,9 +174,18 @@ class ObjectEncoder(nn.Module):
         """The volumes of objects moved by ``translations`` (n, 3) m: vol'(x) = vol(x - s), trilinear.
 
         This is y_j(X_h - s) read from the stored volume instead of re-projecting the images: the same
-        T(q) up to interpolation, at the cost of one grid_sample (volumes (n, C, D, H, W))."""
+        T(q) up to interpolation, at the cost of one grid_sample (volumes (n, C, D, H, W)). Planar
+        translations (the pusher's actions) leave z on the voxel centers, so a 2-D bilinear grid_sample
+        over the (C·D) planes gives the same values as the trilinear one, ~3x faster."""
         lo = torch.tensor(self.cfg.workspace_min, device=volumes.device)
         hi = torch.tensor(self.cfg.workspace_max, device=volumes.device)
+        if bool((translations[:, 2] == 0).all()):
+            n, C, D, H, W = volumes.shape
+            pts = self.grid_points[0, :, :, :2].unsqueeze(0) - translations[:, None, None, :2]   # (n, H, W, 2) xy
+            grid = (pts - lo[:2]) / (hi[:2] - lo[:2]) * 2 - 1
+            planes = F.grid_sample(volumes.reshape(n, C * D, H, W), grid, mode='bilinear', padding_mode='zeros',
+                                   align_corners=False)
+            return planes.reshape(n, C, D, H, W)
         pts = self.grid_points.unsqueeze(0) - translations.view(-1, 1, 1, 1, 3)      # (n, D, H, W, 3) xyz
         grid = (pts - lo) / (hi - lo) * 2 - 1
         return F.grid_sample(volumes, grid, mode='bilinear', padding_mode='zeros', align_corners=False)

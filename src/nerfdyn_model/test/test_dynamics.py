@@ -225,6 +225,23 @@ def test_warped_volume_equals_reprojected_transform(model, frames):
         assert torch.allclose(warped, ref.latents, atol=1e-4), shift
 
 
+def test_planar_warp_equals_the_trilinear_one(model):
+    """The pusher's planar shifts take a 2-D grid_sample over the z planes: the same values as the
+    trilinear grid_sample of the whole volume, for sub-voxel shifts and shifts that leave the grid."""
+    import torch.nn.functional as F
+
+    enc = model.encoder
+    vol = torch.randn(1, 5, *enc.cfg.grid).expand(6, -1, -1, -1, -1)
+    shifts = torch.tensor([[0.0, 0.0, 0.0], [0.003, -0.007, 0.0], [0.0125, 0.025, 0.0], [-0.061, 0.033, 0.0],
+                           [0.19, -0.18, 0.0], [0.5, 0.0, 0.0]])
+    lo, hi = torch.tensor(enc.cfg.workspace_min), torch.tensor(enc.cfg.workspace_max)
+    grid = (enc.grid_points.unsqueeze(0) - shifts.view(-1, 1, 1, 1, 3) - lo) / (hi - lo) * 2 - 1
+    trilinear = F.grid_sample(vol, grid, mode='bilinear', padding_mode='zeros', align_corners=False)
+    planar = enc.warped_volumes(vol, shifts)
+    assert torch.allclose(planar, trilinear, atol=1e-5) and torch.allclose(planar[0], vol[0], atol=1e-5)
+    assert planar[5].abs().max() == 0                      # moved out of the workspace: nothing left
+
+
 def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     from nerfdyn_model.train_dynamics import main
 

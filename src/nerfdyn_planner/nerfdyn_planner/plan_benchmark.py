@@ -229,7 +229,8 @@ def merge(paths: list[str], out: Path) -> int:
 
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
-            'max_cycles', 'steer', 'progress_quantile', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
+            'max_cycles', 'steer', 'progress_quantile', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise',
+            'reuse_plan')
     out = []
     for k in keys:
         if a.get(k) is None:               # runs from before the option existed, or its default
