@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--samples', type=int, default=400, help='tree size per run')
     p.add_argument('--tasks', type=int, default=3)
     p.add_argument('--paper-samples', type=int, default=64)
+    p.add_argument('--threads', type=int, nargs='+', default=[1, 2], help='torch thread counts to measure')
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
     scenes, names = observations(args.tasks, 2)
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     paper_ae = CompositionalAutoencoder(named_config('paper')).eval()
     paper_net = PropagationNetwork(DynamicsConfig(latent_dim=paper_ae.cfg.latent_dim)).eval()
     results = {}
-    for threads in (1, 2):
+    for threads in args.threads:
         torch.set_num_threads(threads)
         for batch in (1, 16):
             key = f'cpu_threads{threads}_batch{batch}'

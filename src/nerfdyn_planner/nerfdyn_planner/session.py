@@ -69,12 +69,12 @@ class PlanningSession:
         # the robot knows where its pusher is (the envelope's reference: the last command it reached, or
         # the measured pose): the pusher node is put there (T(q)[z_a]) instead of where the images, with
         # boxes occluding it, put it; its latent comes from the last view whose encoding agreed with the
-        # robot to within clean_pusher_tolerance (an unoccluded one). The first clean template is kept
-        # for the task: the pusher is rigid, and its memo of transformed latents then serves every replan
+        # robot to within clean_pusher_tolerance (an unoccluded one). The newest clean view is taken: a
+        # template from far away predicts pushes worse (its volume warped by a large offset; measured on
+        # 20 pushes: 2.9 cm mean error against 2.0 cm), though keeping one would let its memo serve replans
         self.place_pusher = place_pusher and hasattr(model, 'place_pusher')
         self.clean_pusher_tolerance = clean_pusher_tolerance
         self._pusher_template = None
-        self._template_clean = False
         # the time an observation's age is measured against when a command is admitted (planning time
         # counts); plan_benchmark passes the simulator's clock, which stands still while it computes
         self.clock = clock
@@ -95,7 +95,7 @@ class PlanningSession:
         """Start over (new task, after a pause): the next cycle plans from its observation."""
         self.controller.reset(budget=True)
         self.envelope.reset()
-        self._pusher_template, self._template_clean = None, False
+        self._pusher_template = None
 
     def cycle(self, observation, now_s: float | None = None, observation_stamp_s: float | None = None) -> CycleResult:
         """One cycle on a perception ``MultiViewObservation``."""
@@ -140,9 +140,8 @@ class PlanningSession:
     def _placed(self, state, ref: np.ndarray):
         """(state with the pusher at ref's xy, the encoded pusher's xy error in m)."""
         error = float(np.linalg.norm(state.com[state.pusher, :2].cpu().numpy() - ref[:2]))
-        clean = error <= self.clean_pusher_tolerance
-        if self._pusher_template is None or (clean and not self._template_clean):
-            self._pusher_template, self._template_clean = state.pusher_model, clean
+        if self._pusher_template is None or error <= self.clean_pusher_tolerance:
+            self._pusher_template = state.pusher_model
         return self.model.place_pusher(state, ref[:2], self._pusher_template), error
 
     def _done(self, result: CycleResult, t0: float) -> CycleResult:

@@ -372,14 +372,6 @@ def test_session_plans_from_the_pusher_where_the_robot_has_it():
     session.cycle(_Obs(clean), now_s=11.0, observation_stamp_s=11.0)
     session.cycle(_Obs(seen), now_s=12.0, observation_stamp_s=12.0)
     assert model.templates[1:] == ['clean view', 'clean view']      # the clean latent is kept
-    later = _state((-0.1, 0.001), (-0.04, 0.0))                   # another clean view does not replace it:
-    later.pusher_model = 'later clean view'                       # the first one's memo serves every replan
-    session.cycle(_Obs(later), now_s=13.0, observation_stamp_s=13.0)
-    assert model.templates[-1] == 'clean view'
-    session.reset()
-    session.set_pusher_position([-0.1, 0.0, 0.045])
-    session.cycle(_Obs(later), now_s=14.0, observation_stamp_s=14.0)
-    assert model.templates[-1] == 'later clean view'                # a new attempt starts afresh
     off = PlanningSession(_PlacingToy(), _one_object_task(), NAMES, RRTConfig(max_samples=300), place_pusher=False)
     off.set_pusher_position([-0.12, 0.0, 0.045])
     assert off.cycle(_Obs(seen), now_s=10.0, observation_stamp_s=10.0).pusher_error is None
