@@ -47,7 +47,8 @@ def observations(n_tasks: int, objects: int):
 
 def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: bool = False) -> dict:
     """Expansions/s of one plan per scene; ``replan``: of a second plan (another seed) from the same
-    encoding, whose pusher memo the first plan filled — as a closed loop's replans with a kept template."""
+    encoding, whose pusher memo the first plan filled (the closed loop gets this only while it keeps a
+    template, e.g. through occluded views; a clean view brings a new template and an empty memo)."""
     rates, trees = [], []
     for i, (task, obs) in enumerate(scenes):
         root = wm.encode_observation(obs)

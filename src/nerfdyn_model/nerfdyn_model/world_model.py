@@ -6,9 +6,8 @@ center of mass x_com(z_j). The pusher is the controlled object: an action is a p
 of it. T(q)[z_a] is computed by warping the pusher's Φ-input volume stored at encoding time (one
 grid_sample + Φ instead of re-projecting the images) and memoised per pusher offset (quantised to
 ``offset_quantum``), so a tree that revisits an offset pays nothing; states placed with the same
-pusher template (``place_pusher``) share that memo across observations, so replans reuse it. Objects
-whose latent did not change keep their occupancy and center; only nodes the GNN touched are decoded
-again.
+pusher template (``place_pusher``) share that memo. Objects whose latent did not change keep their
+occupancy and center; only nodes the GNN touched are decoded again.
 """
 
 from __future__ import annotations
@@ -214,11 +213,10 @@ class WorldModel:
         centers, boxes = pm.center + snapped, pm.box + snapped.unsqueeze(1)
         todo = [i for i, k in enumerate(fine_keys) if (k, coarse_keys[i]) not in occ_memo]
         todo = list({(fine_keys[i], coarse_keys[i]): i for i in todo}.values())
+        fresh = {}
         if todo:
             occ = self.decode_occupancy(z[todo], centers[todo], boxes[todo])
             fresh = {(fine_keys[i], coarse_keys[i]): occ[j] for j, i in enumerate(todo)}
-        else:
-            fresh = {}
         occ = torch.stack([occ_memo[key] if key in occ_memo else fresh[key]
                            for key in zip(fine_keys, coarse_keys, strict=True)])
         if self.cache and fresh:

@@ -200,6 +200,7 @@ def test_pusher_occupancy_memo_stays_bounded_and_keeps_serving(world, frames):
     offsets = torch.tensor([[0.001 * i, 0.0, 0.0] for i in range(6)])
     _, _, _, occ = wm.transformed_pusher(pm, offsets)
     assert len(pm.memo['occupancy']) == 3                       # the oldest were dropped
+
     def key(o, quantum):
         return tuple(torch.round(o / quantum).long().tolist())
 

@@ -148,7 +148,7 @@ class LatentRRT:
         return np.asarray(self.cfg.workspace_min) + margin, np.asarray(self.cfg.workspace_max) - margin
 
     def sample_targets(self, com: np.ndarray, costs: np.ndarray, n: int, pusher: int,
-                       goal_cost: GoalCost, dists: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                       goal_cost: GoalCost, dists: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """n targets (n, m, 2) in CoM space, given the tree's centers com (N, m, 2), costs (N,) and
         distances to the goals (N,), and for each the index of the object it pushes toward its goal (n,)
         (-1: a uniform target)."""
@@ -158,7 +158,7 @@ class LatentRRT:
         targets = np.empty((n, m, 2))
         pushed = np.full(n, -1, np.int64)
         best = np.flatnonzero(costs == costs.min())
-        if cfg.progress_quantile < 1.0 and dists is not None and len(best) > 1:
+        if cfg.progress_quantile < 1.0 and len(best) > 1:
             near = dists[best]
             best = best[near <= np.quantile(near, cfg.progress_quantile)]
         for b in range(n):
