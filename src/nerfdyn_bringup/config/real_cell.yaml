@@ -52,6 +52,7 @@ planner_node:
     rrt_batch: 16
     seed: 0
     steer: 0.9                             # P(an RRT action is a push-steered one, not random); 0 = the paper
+    extend_steps: 1                        # a steered extension repeats its step toward one target (1 = the paper)
     shortcut: true                         # straighten free-space pusher moves (checked with the model)
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this

@@ -125,6 +125,8 @@ PARAMETERS: dict[str, tuple] = {
     'seed': (0, 'LS-RRT random seed', _ints(0, 2**31 - 1)),
     'steer': (RRTConfig.steer, 'LS-RRT: probability that an action is steered (around, behind and through the '
                                'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
+    'extend_steps': (RRTConfig.extend_steps, 'LS-RRT: a steered extension repeats its step toward one target up '
+                                             "to this many times (1 = the paper's single step)", _ints(1, 100)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

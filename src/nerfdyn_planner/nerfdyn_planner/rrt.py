@@ -45,6 +45,9 @@ class RRTConfig:
                                           # paper has no steering function (0)
     align_tolerance: float = 0.008        # m: the pusher pushes once it is this close to the line behind the object
                                           # (further off, a push turns the box and slides it sideways)
+    extend_steps: int = 1                 # a steered extension repeats its step toward the same target up to this
+                                          # many times (RRT-Connect's "extend until reached"): paths whose steps
+                                          # serve one purpose, not one random target each (the paper's is 1)
     shortcut: bool = True                 # replace the plan's free-space pusher moves by straight ones the
                                           # model confirms move no object (path smoothing after the search)
     free_motion: float = 0.002            # m: an object moving less than this in a step is not being pushed
@@ -69,6 +72,8 @@ class RRTConfig:
     def __post_init__(self) -> None:
         if self.node_selection not in NODE_SELECTION:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
+        if self.extend_steps < 1:
+            raise ValueError(f'extend_steps must be at least 1, got {self.extend_steps}')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:
             raise ValueError('max_samples, batch, max_seconds and step must be positive')
         if not 0.0 <= self.steer <= 1.0:
@@ -237,13 +242,15 @@ class LatentRRT:
         return (o - behind * u + side * 0.5 * clear * n) - p    # clear of it: go round to behind
 
     def steer_actions(self, actions: np.ndarray, node_com: np.ndarray, targets: np.ndarray, pushed: np.ndarray,
-                      pusher: int, radii: np.ndarray | None = None) -> np.ndarray:
-        """Replace, with probability ``steer``, a random action (B, 2) by a ``step``-long one along
-        :meth:`steer_direction` (node_com, targets (B, m, 2), pushed (B,)) that keeps the pusher inside;
-        radii (m,): footprint radii from the model, if it has them."""
+                      pusher: int, radii: np.ndarray | None = None, steered: np.ndarray | None = None) -> np.ndarray:
+        """Replace a random action (B, 2) by a ``step``-long one along :meth:`steer_direction` (node_com,
+        targets (B, m, 2), pushed (B,)) that keeps the pusher inside, where ``steered`` (B,) bool says so
+        (default: with probability ``steer``); radii (m,): footprint radii from the model, if it has them."""
         lo, hi = self._lo_hi(self.cfg.pusher_margin)
         out = actions.copy()
-        for b in np.flatnonzero(self.rng.random(len(actions)) < self.cfg.steer):
+        if steered is None:
+            steered = self.rng.random(len(actions)) < self.cfg.steer
+        for b in np.flatnonzero(steered):
             j = int(pushed[b])
             touch = float(radii[j] + radii[pusher]) if radii is not None and j >= 0 else None
             d = self.steer_direction(node_com[b], targets[b], j, pusher, touch)
@@ -400,26 +407,52 @@ class LatentRRT:
                 seeded += 1
                 if solved_at >= 0:
                     break
+        # expansion slots, one per batch row: the node a slot grows from, its target, the object the target
+        # pushes (-1: none), whether it is steered and how many steps it has left (0: sample a new target)
+        slot_node = np.zeros(cfg.batch, np.int64)
+        slot_target = np.zeros((cfg.batch, m, 2))
+        slot_pushed = np.full(cfg.batch, -1, np.int64)
+        slot_steered = np.zeros(cfg.batch, bool)
+        slot_left = np.zeros(cfg.batch, np.int64)
+        regions = {i: self.task.goals[name] for name, i in goal_cost.index.items()}
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
-                targets, pushed = self.sample_targets(com[:N], costs[:N], B, pusher, goal_cost, dists[:N])
-                d = (((com[None, :N] - targets[:, None]) ** 2).sum(-1) * weights).sum(-1)   # (B, N)
-                chosen = d.argmin(1)
+                fresh = np.flatnonzero(slot_left[:B] <= 0)
+                if len(fresh):
+                    targets, pushed = self.sample_targets(com[:N], costs[:N], len(fresh), pusher, goal_cost, dists[:N])
+                    d = (((com[None, :N] - targets[:, None]) ** 2).sum(-1) * weights).sum(-1)   # (F, N)
+                    slot_node[fresh], slot_target[fresh], slot_pushed[fresh] = d.argmin(1), targets, pushed
             else:
-                chosen = self.rng.integers(N, size=B)
+                fresh = np.arange(B)
+                slot_node[:B] = self.rng.integers(N, size=B)
+            chosen = slot_node[:B].copy()
             acts = self.random_actions(com[chosen, pusher])
             if cfg.steer > 0 and cfg.node_selection == 'nearest':
-                acts = self.steer_actions(acts, com[chosen], targets, pushed, pusher, radii)
+                slot_steered[fresh] = self.rng.random(len(fresh)) < cfg.steer
+                slot_left[fresh] = np.where(slot_steered[fresh], cfg.extend_steps, 1)
+                acts = self.steer_actions(acts, com[chosen], slot_target[:B], slot_pushed[:B], pusher, radii,
+                                          slot_steered[:B])
+            else:
+                slot_left[fresh] = 1
             children = self.model.step_batch([states[i] for i in chosen], torch.as_tensor(acts, dtype=torch.float32))
             expansions += B
             child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
             child_cost, child_dist = goal_cost(child_com)
             child_violation = border_violation(child_com)
             for b in range(B):
+                slot_left[b] -= 1
                 if not add(children[b], child_com[b], child_cost[b], child_dist[b], child_violation[b], chosen[b],
                            acts[b]):
                     pruned += 1
+                    slot_left[b] = 0
+                    continue
+                slot_node[b] = N - 1
+                j = slot_pushed[b]
+                reached = (regions[j].contains(child_com[b, j]) if j in regions else False) if j >= 0 else \
+                    np.linalg.norm(child_com[b, pusher] - slot_target[b, pusher]) < 0.5 * cfg.step
+                if reached:
+                    slot_left[b] = 0
         seconds = time.monotonic() - t0
         end = solved_at if solved_at >= 0 else int(np.lexsort((dists[:N], costs[:N]))[0])
         path = []

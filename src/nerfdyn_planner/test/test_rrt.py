@@ -375,3 +375,23 @@ def test_session_plans_from_the_pusher_where_the_robot_has_it():
     off = PlanningSession(_PlacingToy(), _one_object_task(), NAMES, RRTConfig(max_samples=300), place_pusher=False)
     off.set_pusher_position([-0.12, 0.0, 0.045])
     assert off.cycle(_Obs(seen), now_s=10.0, observation_stamp_s=10.0).pusher_error is None
+
+
+def test_extending_toward_one_target_grows_smaller_trees():
+    """Two discs, each to its own region: repeating a steered step toward the same target (up to 5 times,
+    RRT-Connect style) solves every seed with a smaller median tree than the paper's one step per target."""
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
+                 'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
+    sizes = {}
+    for k in (1, 5):
+        results = [LatentRRT(ToyPushModel(), task, NAMES, RRTConfig(max_samples=3000, max_seconds=60, seed=seed,
+                                                                    extend_steps=k))
+                   .plan(_state((-0.12, 0.05), (-0.04, 0.0), (0.05, 0.08))) for seed in range(6)]
+        assert all(r.solved for r in results) or k == 1
+        sizes[k] = np.median([r.tree_size for r in results])
+    assert sizes[5] < 0.75 * sizes[1]
+
+
+def test_extend_steps_must_be_positive():
+    with pytest.raises(ValueError, match='extend_steps'):
+        RRTConfig(extend_steps=0)
