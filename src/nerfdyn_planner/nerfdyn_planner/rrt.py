@@ -18,6 +18,7 @@ The model is anything with ``step_batch(states, actions (B, 2)) -> states`` whos
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,9 +46,16 @@ class RRTConfig:
                                           # paper has no steering function (0)
     align_tolerance: float = 0.008        # m: the pusher pushes once it is this close to the line behind the object
                                           # (further off, a push turns the box and slides it sideways)
+    contact_tolerance: float = 0.0        # m: a pusher already at the object's back (within this of the line) keeps
+                                          # pushing, aimed through a point ahead of the object on the line, which
+                                          # steers it back onto the line, instead of backing off to re-align (0: off)
     extend_steps: int = 1                 # a steered extension repeats its step toward the same target up to this
                                           # many times (RRT-Connect's "extend until reached"): paths whose steps
                                           # serve one purpose, not one random target each (the paper's is 1)
+    push_rollouts: int = 0                # before the search, roll out this many greedy push sequences in the model
+                                          # (each object in turn pushed along its steered line into its region, in
+                                          # several orders and aim points) and seed the tree with the best (0: off)
+    push_rollout_steps: int = 80          # the longest such sequence
     shortcut: bool = True                 # replace the plan's free-space pusher moves by straight ones the
                                           # model confirms move no object (path smoothing after the search)
     free_motion: float = 0.002            # m: an object moving less than this in a step is not being pushed
@@ -72,6 +80,8 @@ class RRTConfig:
     def __post_init__(self) -> None:
         if self.node_selection not in NODE_SELECTION:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
+        if self.push_rollouts < 0 or self.push_rollout_steps < 1:
+            raise ValueError('push_rollouts must be >= 0 and push_rollout_steps >= 1')
         if self.extend_steps < 1:
             raise ValueError(f'extend_steps must be at least 1, got {self.extend_steps}')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:
@@ -114,6 +124,61 @@ class PlanResult:
                 'expansions': self.expansions, 'seconds': self.seconds,
                 'expansions_per_second': self.expansions_per_second, **self.stats}
 
+
+
+@dataclass
+class _PushRollout:
+    """One greedy push sequence of :meth:`LatentRRT.push_rollouts`: the objects' order, their aim points,
+    where it is (state, centers com (m, 2), border violation) and the branch it has grown."""
+
+    STALL_STEPS = 20
+
+    order: list[int]
+    aims: dict
+    state: object
+    com: np.ndarray
+    violation: float
+    pos: int = 0
+    alive: bool = True
+    solved: bool = False
+    requeued: int = 0
+    best: float = np.inf
+    stalled: int = 0
+    current: int = -1
+    actions: list = field(default_factory=list)
+    states: list = field(default_factory=list)
+    coms: list = field(default_factory=list)
+    costs: list = field(default_factory=list)
+    dists: list = field(default_factory=list)
+    violations: list = field(default_factory=list)
+
+    def next_object(self, regions: dict) -> int | None:
+        """The object to push next: the first in the order not yet in its region; objects that left their
+        regions are queued again (twice at most). None: nothing left to push."""
+        while self.pos < len(self.order) and regions[self.order[self.pos]].contains(self.com[self.order[self.pos]]):
+            self.pos += 1
+        if self.pos == len(self.order):
+            again = [i for i in regions if not regions[i].contains(self.com[i])]
+            if not again or self.requeued >= 2:
+                return None
+            self.order += again
+            self.requeued += 1
+        if self.order[self.pos] != self.current:     # a new object: its approach makes no progress at first
+            self.current, self.stalled = self.order[self.pos], 0
+        return self.order[self.pos]
+
+    def extend(self, action, state, com, cost: int, dist: float, violation: float) -> None:
+        """Append a step; a sequence that gets no nearer the goals for ``STALL_STEPS`` steps of pushing
+        one object stops."""
+        for seq, x in ((self.actions, action), (self.states, state), (self.coms, com), (self.costs, cost),
+                       (self.dists, dist), (self.violations, violation)):
+            seq.append(x)
+        self.state, self.com, self.violation = state, com, violation
+        if dist < self.best - 1e-3:
+            self.best, self.stalled = dist, 0
+        else:
+            self.stalled += 1
+            self.alive = self.stalled < self.STALL_STEPS
 
 class GoalCost:
     """The sparse cost C_g on predicted centers: the number of goal objects outside their regions, plus
@@ -234,6 +299,8 @@ class LatentRRT:
             behind, clear = touch + self.cfg.clearance, touch + self.cfg.clearance
         if along < -0.5 * behind and abs(across) < self.cfg.align_tolerance:
             return u                                        # aligned behind the object: push
+        if along < -0.1 * behind and abs(across) < self.cfg.contact_tolerance:
+            return (o + behind * u) - p                     # at its back, a little off: push toward the line
         if along < -0.5 * behind:
             return (o - behind * u) - p                     # behind, off the line: get onto it
         side = 1.0 if across >= 0 else -1.0
@@ -262,6 +329,81 @@ class LatentRRT:
             if np.all(p + step >= lo) and np.all(p + step <= hi):
                 out[b] = step
         return out
+
+    def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int):
+        """Greedy push sequences rolled out in the model from ``root``, for seeding the tree.
+
+        Each of ``push_rollouts`` variants takes the objects outside their regions in one order (all
+        orders are tried before any repeats) and pushes each toward an aim point in its region (the
+        center, then jittered points) with :meth:`steer_direction`: round the object, onto the line behind
+        it, through it, until the model has it in its region; an object knocked out of its region on the
+        way is taken again at the end. A variant stops when it solves the task, pushes an object toward
+        the border, makes no progress for 20 steps on one object or leaves the pusher no move. All live variants step in
+        one batched model call, within ``budget`` expansions.
+
+        Returns: the branch of the variant that solved the task in the fewest steps, else of the one that
+        ended nearest the goals — (actions (T, 2), states (T), centers (T, m, 2), costs (T), dists (T),
+        border violations (T)) — or None if there is nothing to push; and the expansions spent.
+        """
+        cfg, rng = self.cfg, self.rng
+        pusher = int(root.pusher)
+        root_com = root.com[:, :2].cpu().numpy()
+        regions = {i: self.task.goals[name] for name, i in goal_cost.index.items()}
+        outside = [i for i, g in regions.items() if not g.contains(root_com[i])]
+        if not outside or cfg.push_rollouts == 0:
+            return None, 0
+        orders = list(itertools.permutations(outside))
+        rng.shuffle(orders)
+        rollouts = []
+        for v in range(cfg.push_rollouts):
+            jitter = v >= len(orders)
+            aims = {i: g.center + (rng.uniform(-0.3, 0.3, 2) * g.size if jitter else 0.0) for i, g in regions.items()}
+            rollouts.append(_PushRollout(list(orders[v % len(orders)]), aims, root, root_com,
+                                         float(border_violation(root_com[None])[0])))
+        lo, hi = self._lo_hi(cfg.pusher_margin)
+        expansions = 0
+        for _ in range(cfg.push_rollout_steps):
+            live, acts = [], []
+            for r in rollouts:
+                j = r.next_object(regions) if r.alive else None
+                if j is None:
+                    r.alive = False
+                    continue
+                target = r.com.copy()
+                target[j] = r.aims[j]
+                touch = float(radii[j] + radii[pusher]) if radii is not None else None
+                d = self.steer_direction(r.com, target, j, pusher, touch)
+                norm = np.linalg.norm(d)
+                step = d / norm * min(cfg.step, norm) if norm > 1e-6 else d
+                step = np.clip(r.com[pusher] + step, lo, hi) - r.com[pusher]
+                if np.linalg.norm(step) < 1e-3:
+                    r.alive = False
+                    continue
+                live.append(r)
+                acts.append(step)
+            if not live or expansions + len(live) > budget:
+                break
+            children = self.model.step_batch([r.state for r in live],
+                                             torch.as_tensor(np.stack(acts), dtype=torch.float32))
+            expansions += len(live)
+            child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
+            cost, dist = goal_cost(child_com)
+            violation = border_violation(child_com)
+            for n, r in enumerate(live):
+                if violation[n] > r.violation + 1e-4:       # pushes an object toward the border
+                    r.alive = False
+                    continue
+                r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
+                if cost[n] == 0 and not goal_cost.missing:
+                    r.solved, r.alive = True, False
+            if any(r.solved for r in rollouts):
+                break
+        tried = [r for r in rollouts if r.actions]
+        if not tried:
+            return None, expansions
+        best = min(tried, key=lambda r: (not r.solved, r.costs[-1], r.dists[-1], len(r.actions)))
+        return (np.stack(best.actions), best.states, np.stack(best.coms), np.asarray(best.costs),
+                np.asarray(best.dists), np.asarray(best.violations)), expansions
 
     def shortcut(self, states: list, actions: np.ndarray, com_path: np.ndarray, pusher: int):
         """Straighten a path's free-space pusher moves (path smoothing).
@@ -395,7 +537,7 @@ class LatentRRT:
             N += 1
             return True
 
-        seeded = 0
+        seeded = greedy = 0
         if seed_actions is not None and solved_at < 0:
             for act in np.asarray(seed_actions, np.float64)[:cfg.max_samples - 1]:
                 child = self.model.step_batch([states[N - 1]], torch.as_tensor(act[None], dtype=torch.float32))[0]
@@ -407,6 +549,18 @@ class LatentRRT:
                 seeded += 1
                 if solved_at >= 0:
                     break
+        if cfg.push_rollouts > 0 and solved_at < 0 and cfg.node_selection == 'nearest':
+            branch, spent = self.push_rollouts(root, goal_cost, radii if radii is not None else
+                                               (footprints(root) if footprints is not None else None),
+                                               border_violation, cfg.max_samples - N)
+            expansions += spent
+            if branch is not None:
+                par = 0
+                for act, st, c, cost, dist, v in zip(*branch, strict=True):
+                    if not add(st, c, cost, dist, v, par, act):
+                        break
+                    par = N - 1
+                    greedy += 1
         # expansion slots, one per batch row: the node a slot grows from, its target, the object the target
         # pushes (-1: none), whether it is steered and how many steps it has left (0: sample a new target)
         slot_node = np.zeros(cfg.batch, np.int64)
@@ -465,7 +619,9 @@ class LatentRRT:
         if cfg.shortcut:                 # a solution's path, or the path to the best node when unsolved
             plan_states, plan_actions, plan_com, saved = self.shortcut(plan_states, plan_actions, plan_com, pusher)
         stats = {'pruned': pruned, 'min_cost': int(costs[:N].min()), 'missing_goal_objects': goal_cost.missing,
-                 'seeded_steps': seeded, 'solved_by_seed': bool(0 < solved_at <= seeded),
+                 'seeded_steps': seeded, 'push_rollout_steps': greedy,
+                 'solved_by_push_rollout': bool(solved_at > seeded and solved_at <= seeded + greedy),
+                 'solved_by_seed': bool(0 < solved_at <= seeded),
                  'shortcut_steps': saved, 'seconds_total': time.monotonic() - t0}
         return PlanResult(solved_at >= 0, plan_actions, plan_com, plan_com[:, pusher], plan_states,
                           int(costs[end]), N, expansions, seconds, labels, stats)

@@ -395,3 +395,43 @@ def test_extending_toward_one_target_grows_smaller_trees():
 def test_extend_steps_must_be_positive():
     with pytest.raises(ValueError, match='extend_steps'):
         RRTConfig(extend_steps=0)
+
+
+def test_push_rollouts_seed_the_tree_with_a_solution():
+    """Two discs, each to its own region: one greedy push sequence (each disc in turn pushed along its
+    steered line) solves the toy task before any random sample, and the model reproduces the path."""
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
+                 'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
+    model = ToyPushModel()
+    root = _state((-0.12, 0.05), (-0.04, 0.0), (0.05, 0.08))
+    plain = LatentRRT(model, task, NAMES, RRTConfig(max_samples=3000, max_seconds=60, seed=0)).plan(root)
+    result = LatentRRT(model, task, NAMES,
+                       RRTConfig(max_samples=3000, max_seconds=60, seed=0, push_rollouts=8)).plan(root)
+    assert result.solved and result.stats['solved_by_push_rollout']
+    assert result.tree_size == result.stats['push_rollout_steps'] + 1 < plain.tree_size / 5
+    assert np.all(np.linalg.norm(result.actions, axis=1) <= 0.02 + 1e-6)
+    _, replayed = _rollout(model, root, result.actions)
+    # a shortcut may drop a nudge below free_motion (2 mm); the path keeps the states after it
+    assert np.allclose(replayed, result.com_path, atol=RRTConfig.free_motion)
+    cost, _ = GoalCost(task, (1, 2, 3), NAMES)(replayed[-1:])
+    assert cost[0] == 0
+
+
+def test_push_rollouts_do_nothing_when_every_object_is_home():
+    task = _one_object_task()
+    rrt = LatentRRT(ToyPushModel(), task, NAMES, RRTConfig(push_rollouts=4))
+    root = _state((-0.12, 0.0), (0.12, 0.0))
+    branch, spent = rrt.push_rollouts(root, GoalCost(task, (1, 2), NAMES[:2]), None, lambda c: np.zeros(len(c)), 100)
+    assert branch is None and spent == 0
+
+
+def test_contact_tolerance_keeps_pushing_instead_of_backing_off():
+    """The pusher at a disc's back, 1.2 cm off the push line (+x): by default it backs off to re-align; with
+    contact_tolerance it pushes on, bending back toward the line."""
+    node = np.array([[-0.045, 0.012], [0.0, 0.0]])
+    target = np.array([[0.0, 0.0], [0.1, 0.0]])
+    back = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
+    on = LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
+                   RRTConfig(contact_tolerance=0.02)).steer_direction(node, target, 1, 0, 0.04)
+    assert back[0] < 0
+    assert on[0] > 0 and on[1] < 0
