@@ -127,6 +127,12 @@ PARAMETERS: dict[str, tuple] = {
                                'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
     'extend_steps': (RRTConfig.extend_steps, 'LS-RRT: a steered extension repeats its step toward one target up '
                                              "to this many times (1 = the paper's single step)", _ints(1, 100)),
+    'push_rollouts': (RRTConfig.push_rollouts, 'LS-RRT: greedy push sequences (each object in turn pushed into its '
+                                               'region, in several orders and aim points) rolled out in the model '
+                                               'before the search; the best seeds the tree (0 = the paper)',
+                      _ints(0, 256)),
+    'push_rollout_steps': (RRTConfig.push_rollout_steps, 'LS-RRT: the longest greedy push sequence, in steps per '
+                                                         'object to push', _ints(1, 10_000)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

@@ -46,16 +46,13 @@ class RRTConfig:
                                           # paper has no steering function (0)
     align_tolerance: float = 0.008        # m: the pusher pushes once it is this close to the line behind the object
                                           # (further off, a push turns the box and slides it sideways)
-    contact_tolerance: float = 0.0        # m: a pusher already at the object's back (within this of the line) keeps
-                                          # pushing, aimed through a point ahead of the object on the line, which
-                                          # steers it back onto the line, instead of backing off to re-align (0: off)
     extend_steps: int = 1                 # a steered extension repeats its step toward the same target up to this
                                           # many times (RRT-Connect's "extend until reached"): paths whose steps
                                           # serve one purpose, not one random target each (the paper's is 1)
-    push_rollouts: int = 0                # before the search, roll out this many greedy push sequences in the model
+    push_rollouts: int = 8                # before the search, roll out this many greedy push sequences in the model
                                           # (each object in turn pushed along its steered line into its region, in
                                           # several orders and aim points) and seed the tree with the best (0: off)
-    push_rollout_steps: int = 80          # the longest such sequence
+    push_rollout_steps: int = 80          # the longest such sequence, per object to push
     shortcut: bool = True                 # replace the plan's free-space pusher moves by straight ones the
                                           # model confirms move no object (path smoothing after the search)
     free_motion: float = 0.002            # m: an object moving less than this in a step is not being pushed
@@ -299,8 +296,6 @@ class LatentRRT:
             behind, clear = touch + self.cfg.clearance, touch + self.cfg.clearance
         if along < -0.5 * behind and abs(across) < self.cfg.align_tolerance:
             return u                                        # aligned behind the object: push
-        if along < -0.1 * behind and abs(across) < self.cfg.contact_tolerance:
-            return (o + behind * u) - p                     # at its back, a little off: push toward the line
         if along < -0.5 * behind:
             return (o - behind * u) - p                     # behind, off the line: get onto it
         side = 1.0 if across >= 0 else -1.0
@@ -339,7 +334,8 @@ class LatentRRT:
         it, through it, until the model has it in its region; an object knocked out of its region on the
         way is taken again at the end. A variant stops when it solves the task, pushes an object toward
         the border, makes no progress for 20 steps on one object or leaves the pusher no move. All live variants step in
-        one batched model call, within ``budget`` expansions.
+        one batched model call, for at most ``push_rollout_steps`` steps per object to push and within
+        ``budget`` expansions.
 
         Returns: the branch of the variant that solved the task in the fewest steps, else of the one that
         ended nearest the goals — (actions (T, 2), states (T), centers (T, m, 2), costs (T), dists (T),
@@ -362,7 +358,7 @@ class LatentRRT:
                                          float(border_violation(root_com[None])[0])))
         lo, hi = self._lo_hi(cfg.pusher_margin)
         expansions = 0
-        for _ in range(cfg.push_rollout_steps):
+        for _ in range(cfg.push_rollout_steps * len(outside)):
             live, acts = [], []
             for r in rollouts:
                 j = r.next_object(regions) if r.alive else None

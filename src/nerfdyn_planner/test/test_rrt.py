@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -164,7 +164,7 @@ def test_seeded_plan_is_kept_when_it_still_solves_and_grown_on_when_not():
     short becomes a branch the search continues from, so it needs fewer new nodes than a fresh tree."""
     model = ToyPushModel()
     root = _state((-0.10, 0.0), (-0.04, 0.0))
-    cfg = RRTConfig(max_samples=4000, max_seconds=30, seed=0, shortcut=False)
+    cfg = RRTConfig(max_samples=4000, max_seconds=30, seed=0, shortcut=False, push_rollouts=0)   # the search itself
     push = np.tile([0.02, 0.0], (10, 1))                       # straight through the disc into the region
     kept = LatentRRT(model, _one_object_task(), NAMES, cfg).plan(root, seed_actions=push)
     assert kept.solved and kept.stats['solved_by_seed']
@@ -172,10 +172,8 @@ def test_seeded_plan_is_kept_when_it_still_solves_and_grown_on_when_not():
     assert np.allclose(kept.actions, push[:len(kept.actions)])
     short = LatentRRT(model, _one_object_task(), NAMES, cfg).plan(root, seed_actions=push[:5])
     assert short.solved and not short.stats['solved_by_seed'] and short.stats['seeded_steps'] == 5
-    fresh = [LatentRRT(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=s,
-                                                                    shortcut=False)).plan(root) for s in range(3)]
-    seeded = [LatentRRT(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=s,
-                                                                     shortcut=False)).plan(root, seed_actions=push[:5])
+    fresh = [LatentRRT(model, _one_object_task(), NAMES, replace(cfg, seed=s)).plan(root) for s in range(3)]
+    seeded = [LatentRRT(model, _one_object_task(), NAMES, replace(cfg, seed=s)).plan(root, seed_actions=push[:5])
               for s in range(3)]
     assert np.median([r.tree_size for r in seeded]) < np.median([r.tree_size for r in fresh])
 
@@ -262,7 +260,7 @@ def test_steered_rrt_solves_the_toy_task():
     model = ToyPushModel()
     root = _state((-0.12, 0.05), (-0.04, 0.0))
     result = LatentRRT(model, _one_object_task(), NAMES,
-                       RRTConfig(max_samples=4000, max_seconds=30, seed=0, steer=0.5)).plan(root)
+                       RRTConfig(max_samples=4000, max_seconds=30, seed=0, steer=0.5, push_rollouts=0)).plan(root)
     assert result.solved
     assert np.all(np.linalg.norm(result.actions, axis=1) <= 0.02 + 1e-9)
 
@@ -385,7 +383,7 @@ def test_extending_toward_one_target_grows_smaller_trees():
     sizes = {}
     for k in (1, 5):
         results = [LatentRRT(ToyPushModel(), task, NAMES, RRTConfig(max_samples=3000, max_seconds=60, seed=seed,
-                                                                    extend_steps=k))
+                                                                    extend_steps=k, push_rollouts=0))
                    .plan(_state((-0.12, 0.05), (-0.04, 0.0), (0.05, 0.08))) for seed in range(6)]
         assert all(r.solved for r in results) or k == 1
         sizes[k] = np.median([r.tree_size for r in results])
@@ -404,7 +402,8 @@ def test_push_rollouts_seed_the_tree_with_a_solution():
                  'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
     model = ToyPushModel()
     root = _state((-0.12, 0.05), (-0.04, 0.0), (0.05, 0.08))
-    plain = LatentRRT(model, task, NAMES, RRTConfig(max_samples=3000, max_seconds=60, seed=0)).plan(root)
+    plain = LatentRRT(model, task, NAMES,
+                      RRTConfig(max_samples=3000, max_seconds=60, seed=0, push_rollouts=0)).plan(root)
     result = LatentRRT(model, task, NAMES,
                        RRTConfig(max_samples=3000, max_seconds=60, seed=0, push_rollouts=8)).plan(root)
     assert result.solved and result.stats['solved_by_push_rollout']
@@ -424,14 +423,3 @@ def test_push_rollouts_do_nothing_when_every_object_is_home():
     branch, spent = rrt.push_rollouts(root, GoalCost(task, (1, 2), NAMES[:2]), None, lambda c: np.zeros(len(c)), 100)
     assert branch is None and spent == 0
 
-
-def test_contact_tolerance_keeps_pushing_instead_of_backing_off():
-    """The pusher at a disc's back, 1.2 cm off the push line (+x): by default it backs off to re-align; with
-    contact_tolerance it pushes on, bending back toward the line."""
-    node = np.array([[-0.045, 0.012], [0.0, 0.0]])
-    target = np.array([[0.0, 0.0], [0.1, 0.0]])
-    back = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
-    on = LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
-                   RRTConfig(contact_tolerance=0.02)).steer_direction(node, target, 1, 0, 0.04)
-    assert back[0] < 0
-    assert on[0] > 0 and on[1] < 0
