@@ -53,7 +53,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     rrt = RRTConfig(max_samples=args.max_samples, max_seconds=args.max_seconds, node_selection=selection,
                     seed=seed, batch=args.batch,
                     **_given(args, 'steer', 'shortcut', 'progress_quantile', 'extend_steps', 'push_rollouts',
-                            'push_rollout_steps'))
+                            'push_rollout_steps', 'contact_tolerance', 'step_cost'))
     clock = {'now': 0.0}
     mpc = MPCConfig(max_replans=args.max_replans, **_given(args, 'action_noise', 'reuse_plan'))
     session = PlanningSession(model, task, masker.table.names, rrt, mpc, clock=lambda: clock['now'],
@@ -189,6 +189,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "the tree (0: off, the paper's search); default: RRTConfig's")
     p.add_argument('--push-rollout-steps', type=int,
                    help="LS-RRT: the longest greedy push sequence, per object to push; default: RRTConfig's")
+    p.add_argument('--contact-tolerance', type=float,
+                   help="LS-RRT steering: a pusher at an object's back within this (m) of the push line keeps pushing, "
+                        "aimed back onto the line (0: it backs off to re-align); default: RRTConfig's")
+    p.add_argument('--step-cost', type=float,
+                   help="LS-RRT: an unsolved plan ends where distance to the goals + this (m) per step is least; "
+                        "default: RRTConfig's")
     p.add_argument('--shortcut', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: straighten the plan's free-space pusher moves; default: RRTConfig's")
     p.add_argument('--place-pusher', action=argparse.BooleanOptionalAction,
@@ -240,7 +246,7 @@ def merge(paths: list[str], out: Path) -> int:
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
             'max_cycles', 'steer', 'progress_quantile', 'extend_steps', 'push_rollouts', 'push_rollout_steps',
-            'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
+            'contact_tolerance', 'step_cost', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
     out = []
     for k in keys:
         if a.get(k) is None:               # runs from before the option existed, or its default

@@ -46,6 +46,9 @@ class RRTConfig:
                                           # paper has no steering function (0)
     align_tolerance: float = 0.008        # m: the pusher pushes once it is this close to the line behind the object
                                           # (further off, a push turns the box and slides it sideways)
+    contact_tolerance: float = 0.0        # m: a pusher already at the object's back (within this of the line) keeps
+                                          # pushing, aimed through a point ahead of the object on the line, which
+                                          # steers it back onto the line, instead of backing off to re-align (0: off)
     extend_steps: int = 1                 # a steered extension repeats its step toward the same target up to this
                                           # many times (RRT-Connect's "extend until reached"): paths whose steps
                                           # serve one purpose, not one random target each (the paper's is 1)
@@ -53,6 +56,9 @@ class RRTConfig:
                                           # (each object in turn pushed along its steered line into its region, in
                                           # several orders and aim points) and seed the tree with the best (0: off)
     push_rollout_steps: int = 80          # the longest such sequence, per object to push
+    step_cost: float = 0.0                # m: an unsolved plan ends at the lowest-cost node whose distance to the goals
+                                          # plus this much per step from the root is least (0: the nearest, however
+                                          # long its path); a solved plan ends at the first solution
     shortcut: bool = True                 # replace the plan's free-space pusher moves by straight ones the
                                           # model confirms move no object (path smoothing after the search)
     free_motion: float = 0.002            # m: an object moving less than this in a step is not being pushed
@@ -296,6 +302,8 @@ class LatentRRT:
             behind, clear = touch + self.cfg.clearance, touch + self.cfg.clearance
         if along < -0.5 * behind and abs(across) < self.cfg.align_tolerance:
             return u                                        # aligned behind the object: push
+        if along < -0.1 * behind and abs(across) < self.cfg.contact_tolerance:
+            return (o + behind * u) - p                     # at its back, a little off: push toward the line
         if along < -0.5 * behind:
             return (o - behind * u) - p                     # behind, off the line: get onto it
         side = 1.0 if across >= 0 else -1.0
@@ -496,6 +504,7 @@ class LatentRRT:
         actions = np.zeros((cap, 2))
         costs = np.zeros(cap, np.int64)
         dists = np.zeros(cap)
+        depth = np.zeros(cap, np.int64)
         states = [root]
         com[0] = root.com[:, :2].cpu().numpy()
         c0, d0 = goal_cost(com[:1])
@@ -525,7 +534,7 @@ class LatentRRT:
             nonlocal N, solved_at
             if v > violation[par] + 1e-4:
                 return False
-            violation[N], com[N], parent[N], actions[N] = v, c, par, act
+            violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
             states.append(state)
             if cost == 0 and not goal_cost.missing and solved_at < 0:
@@ -604,7 +613,8 @@ class LatentRRT:
                 if reached:
                     slot_left[b] = 0
         seconds = time.monotonic() - t0
-        end = solved_at if solved_at >= 0 else int(np.lexsort((dists[:N], costs[:N]))[0])
+        end = solved_at if solved_at >= 0 else \
+            int(np.lexsort((dists[:N] + cfg.step_cost * depth[:N], costs[:N]))[0])
         path = []
         i = end
         while i >= 0:

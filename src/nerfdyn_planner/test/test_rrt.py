@@ -423,3 +423,28 @@ def test_push_rollouts_do_nothing_when_every_object_is_home():
     branch, spent = rrt.push_rollouts(root, GoalCost(task, (1, 2), NAMES[:2]), None, lambda c: np.zeros(len(c)), 100)
     assert branch is None and spent == 0
 
+
+
+def test_step_cost_ends_an_unsolved_plan_at_a_nearer_node():
+    """Same tree (same seed), no solution within the budget: with a cost per step the plan ends at a node
+    no deeper than the nearest one, and a high cost ends it well short of it."""
+    root = _state((-0.12, 0.05), (-0.04, 0.0))
+    plans = {c: LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
+                          RRTConfig(max_samples=120, seed=1, shortcut=False, push_rollouts=0, step_cost=c)).plan(root)
+             for c in (0.0, 0.002, 0.05)}
+    assert not any(p.solved for p in plans.values())
+    assert len({p.tree_size for p in plans.values()}) == 1
+    assert len(plans[0.05].actions) <= len(plans[0.002].actions) <= len(plans[0.0].actions)
+    assert len(plans[0.05].actions) < len(plans[0.0].actions)
+
+
+def test_contact_tolerance_keeps_pushing_instead_of_backing_off():
+    """The pusher at a disc's back, 1.2 cm off the push line (+x): by default it backs off to re-align; with
+    contact_tolerance it pushes on, bending back toward the line."""
+    node = np.array([[-0.045, 0.012], [0.0, 0.0]])
+    target = np.array([[0.0, 0.0], [0.1, 0.0]])
+    back = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
+    on = LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
+                   RRTConfig(contact_tolerance=0.02)).steer_direction(node, target, 1, 0, 0.04)
+    assert back[0] < 0
+    assert on[0] > 0 and on[1] < 0
