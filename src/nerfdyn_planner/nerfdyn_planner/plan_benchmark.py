@@ -52,7 +52,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     masker = Masker(load_object_table())
     rrt = RRTConfig(max_samples=args.max_samples, max_seconds=args.max_seconds, node_selection=selection,
                     seed=seed, batch=args.batch,
-                    **_given(args, 'steer', 'shortcut', 'progress_quantile', 'extend_steps', 'push_rollouts',
+                    **_given(args, 'steer', 'shortcut', 'progress_quantile', 'push_rollouts',
                             'push_rollout_steps', 'contact_tolerance', 'step_cost'))
     clock = {'now': 0.0}
     mpc = MPCConfig(max_replans=args.max_replans, **_given(args, 'action_noise', 'reuse_plan'))
@@ -181,9 +181,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--progress-quantile', type=float,
                    help="LS-RRT: goal-biased targets start from the lowest-cost nodes within this quantile of "
                         "distance to the goals (1: any of the lowest cost); default: RRTConfig's")
-    p.add_argument('--extend-steps', type=int,
-                   help="LS-RRT: a steered extension repeats its step toward one target up to this many times "
-                        "(1: the paper's single step); default: RRTConfig's")
     p.add_argument('--push-rollouts', type=int,
                    help='LS-RRT: greedy push sequences rolled out in the model before the search, the best seeding '
                         "the tree (0: off, the paper's search); default: RRTConfig's")
@@ -245,7 +242,7 @@ def merge(paths: list[str], out: Path) -> int:
 
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
-            'max_cycles', 'steer', 'progress_quantile', 'extend_steps', 'push_rollouts', 'push_rollout_steps',
+            'max_cycles', 'steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps',
             'contact_tolerance', 'step_cost', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
     out = []
     for k in keys:

@@ -125,8 +125,6 @@ PARAMETERS: dict[str, tuple] = {
     'seed': (0, 'LS-RRT random seed', _ints(0, 2**31 - 1)),
     'steer': (RRTConfig.steer, 'LS-RRT: probability that an action is steered (around, behind and through the '
                                'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
-    'extend_steps': (RRTConfig.extend_steps, 'LS-RRT: a steered extension repeats its step toward one target up '
-                                             "to this many times (1 = the paper's single step)", _ints(1, 100)),
     'push_rollouts': (RRTConfig.push_rollouts, 'LS-RRT: greedy push sequences (each object in turn pushed into its '
                                                'region, in several orders and aim points) rolled out in the model '
                                                'before the search; the best seeds the tree (0 = the paper)',

@@ -49,9 +49,6 @@ class RRTConfig:
     contact_tolerance: float = 0.0        # m: a pusher already at the object's back (within this of the line) keeps
                                           # pushing, aimed through a point ahead of the object on the line, which
                                           # steers it back onto the line, instead of backing off to re-align (0: off)
-    extend_steps: int = 1                 # a steered extension repeats its step toward the same target up to this
-                                          # many times (RRT-Connect's "extend until reached"): paths whose steps
-                                          # serve one purpose, not one random target each (the paper's is 1)
     push_rollouts: int = 8                # before the search, roll out this many greedy push sequences in the model
                                           # (each object in turn pushed along its steered line into its region, in
                                           # several orders and aim points) and seed the tree with the best (0: off)
@@ -85,8 +82,6 @@ class RRTConfig:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
         if self.push_rollouts < 0 or self.push_rollout_steps < 1:
             raise ValueError('push_rollouts must be >= 0 and push_rollout_steps >= 1')
-        if self.extend_steps < 1:
-            raise ValueError(f'extend_steps must be at least 1, got {self.extend_steps}')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:
             raise ValueError('max_samples, batch, max_seconds and step must be positive')
         if not 0.0 <= self.steer <= 1.0:
@@ -127,6 +122,13 @@ class PlanResult:
                 'expansions': self.expansions, 'seconds': self.seconds,
                 'expansions_per_second': self.expansions_per_second, **self.stats}
 
+
+
+def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance (m) from ``point`` (2,) to the segment a–b (2,)."""
+    ab = b - a
+    t = float(np.clip((point - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * ab - point))
 
 
 @dataclass
@@ -281,9 +283,11 @@ class LatentRRT:
         Without a pushed object (j < 0) it heads for the target's pusher position. With one, it pushes
         object j toward the target's position of j once the pusher is on the line behind the object
         (within ``align_tolerance``); behind it but off the line, it heads for a point on that line; on
-        the goal side, it first goes sideways, around the object. ``touch`` (m) is the center distance at
-        which pusher and object j touch (their footprint radii, from the model); the approach point is then
-        ``clearance`` beyond it, and so is the way round. Without it ``behind_distance`` is used.
+        the goal side it heads for a point beside the approach point, straight if that way clears the
+        object, else round the object (tangentially, moving out to the clearance distance). ``touch`` (m)
+        is the center distance at which pusher and object j touch (their footprint radii, from the model);
+        the approach point is then ``clearance`` beyond it, and so is the way round. Without it
+        ``behind_distance`` is used.
         """
         p = node[pusher]
         if j < 0:
@@ -307,20 +311,24 @@ class LatentRRT:
         if along < -0.5 * behind:
             return (o - behind * u) - p                     # behind, off the line: get onto it
         side = 1.0 if across >= 0 else -1.0
-        if abs(across) < clear:
-            return side * n                                 # in front or beside: step sideways first
-        return (o - behind * u + side * 0.5 * clear * n) - p    # clear of it: go round to behind
+        waypoint = o - behind * u + side * 0.5 * clear * n      # beside the approach point, on the pusher's side
+        if _segment_distance(o, p, waypoint) >= 0.9 * clear:
+            return waypoint - p                             # clear of it: straight to behind
+        r = p - o                                           # in front or beside: round it, at distance clear
+        dist = max(float(np.linalg.norm(r)), 1e-9)
+        tangent = np.array([-r[1], r[0]]) / dist
+        if tangent @ u > 0 or (abs(tangent @ u) < 1e-9 and tangent @ n * side < 0):
+            tangent = -tangent                              # the way that leads behind it
+        return tangent + max(clear - dist, 0.0) / clear * r / dist
 
     def steer_actions(self, actions: np.ndarray, node_com: np.ndarray, targets: np.ndarray, pushed: np.ndarray,
-                      pusher: int, radii: np.ndarray | None = None, steered: np.ndarray | None = None) -> np.ndarray:
-        """Replace a random action (B, 2) by a ``step``-long one along :meth:`steer_direction` (node_com,
-        targets (B, m, 2), pushed (B,)) that keeps the pusher inside, where ``steered`` (B,) bool says so
-        (default: with probability ``steer``); radii (m,): footprint radii from the model, if it has them."""
+                      pusher: int, radii: np.ndarray | None = None) -> np.ndarray:
+        """Replace, with probability ``steer``, a random action (B, 2) by a ``step``-long one along
+        :meth:`steer_direction` (node_com, targets (B, m, 2), pushed (B,)) that keeps the pusher inside;
+        radii (m,): footprint radii from the model, if it has them."""
         lo, hi = self._lo_hi(self.cfg.pusher_margin)
         out = actions.copy()
-        if steered is None:
-            steered = self.rng.random(len(actions)) < self.cfg.steer
-        for b in np.flatnonzero(steered):
+        for b in np.flatnonzero(self.rng.random(len(actions)) < self.cfg.steer):
             j = int(pushed[b])
             touch = float(radii[j] + radii[pusher]) if radii is not None and j >= 0 else None
             d = self.steer_direction(node_com[b], targets[b], j, pusher, touch)
@@ -566,52 +574,26 @@ class LatentRRT:
                         break
                     par = N - 1
                     greedy += 1
-        # expansion slots, one per batch row: the node a slot grows from, its target, the object the target
-        # pushes (-1: none), whether it is steered and how many steps it has left (0: sample a new target)
-        slot_node = np.zeros(cfg.batch, np.int64)
-        slot_target = np.zeros((cfg.batch, m, 2))
-        slot_pushed = np.full(cfg.batch, -1, np.int64)
-        slot_steered = np.zeros(cfg.batch, bool)
-        slot_left = np.zeros(cfg.batch, np.int64)
-        regions = {i: self.task.goals[name] for name, i in goal_cost.index.items()}
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
-                fresh = np.flatnonzero(slot_left[:B] <= 0)
-                if len(fresh):
-                    targets, pushed = self.sample_targets(com[:N], costs[:N], len(fresh), pusher, goal_cost, dists[:N])
-                    d = (((com[None, :N] - targets[:, None]) ** 2).sum(-1) * weights).sum(-1)   # (F, N)
-                    slot_node[fresh], slot_target[fresh], slot_pushed[fresh] = d.argmin(1), targets, pushed
+                targets, pushed = self.sample_targets(com[:N], costs[:N], B, pusher, goal_cost, dists[:N])
+                d = (((com[None, :N] - targets[:, None]) ** 2).sum(-1) * weights).sum(-1)   # (B, N)
+                chosen = d.argmin(1)
             else:
-                fresh = np.arange(B)
-                slot_node[:B] = self.rng.integers(N, size=B)
-            chosen = slot_node[:B].copy()
+                chosen = self.rng.integers(N, size=B)
             acts = self.random_actions(com[chosen, pusher])
             if cfg.steer > 0 and cfg.node_selection == 'nearest':
-                slot_steered[fresh] = self.rng.random(len(fresh)) < cfg.steer
-                slot_left[fresh] = np.where(slot_steered[fresh], cfg.extend_steps, 1)
-                acts = self.steer_actions(acts, com[chosen], slot_target[:B], slot_pushed[:B], pusher, radii,
-                                          slot_steered[:B])
-            else:
-                slot_left[fresh] = 1
+                acts = self.steer_actions(acts, com[chosen], targets, pushed, pusher, radii)
             children = self.model.step_batch([states[i] for i in chosen], torch.as_tensor(acts, dtype=torch.float32))
             expansions += B
             child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
             child_cost, child_dist = goal_cost(child_com)
             child_violation = border_violation(child_com)
             for b in range(B):
-                slot_left[b] -= 1
                 if not add(children[b], child_com[b], child_cost[b], child_dist[b], child_violation[b], chosen[b],
                            acts[b]):
                     pruned += 1
-                    slot_left[b] = 0
-                    continue
-                slot_node[b] = N - 1
-                j = slot_pushed[b]
-                reached = (regions[j].contains(child_com[b, j]) if j in regions else False) if j >= 0 else \
-                    np.linalg.norm(child_com[b, pusher] - slot_target[b, pusher]) < 0.5 * cfg.step
-                if reached:
-                    slot_left[b] = 0
         seconds = time.monotonic() - t0
         end = solved_at if solved_at >= 0 else \
             int(np.lexsort((dists[:N] + cfg.step_cost * depth[:N], costs[:N]))[0])

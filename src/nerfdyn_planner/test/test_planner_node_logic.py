@@ -38,7 +38,7 @@ from nerfdyn_planner.session import CycleResult, PlanningSession
 from nerfdyn_planner.tasks import GoalRegion, Task
 
 PARAMS = {
-    'max_samples': 200, 'max_seconds': 5.0, 'rrt_batch': 8, 'seed': 3, 'steer': 0.25, 'extend_steps': 2,
+    'max_samples': 200, 'max_seconds': 5.0, 'rrt_batch': 8, 'seed': 3, 'steer': 0.25,
     'push_rollouts': 4, 'push_rollout_steps': 30, 'shortcut': True, 'replan_threshold': 0.02, 'max_replans': 7,
     'reuse_plan': False,
     'workspace_min': [-0.2, -0.2], 'workspace_max': [0.2, 0.2], 'workspace_margin': 0.0, 'push_height': 0.045,
@@ -51,7 +51,7 @@ PARAMS = {
 def test_settings_from_parameters():
     s = settings_from_parameters(PARAMS)
     assert (s.rrt.max_samples, s.rrt.max_seconds, s.rrt.batch, s.rrt.seed) == (200, 5.0, 8, 3)
-    assert (s.rrt.steer, s.rrt.extend_steps, s.rrt.shortcut) == (0.25, 2, True)
+    assert (s.rrt.steer, s.rrt.shortcut) == (0.25, True)
     assert (s.rrt.push_rollouts, s.rrt.push_rollout_steps) == (4, 30)
     assert s.rrt.step == s.envelope.max_step == 0.0195      # planned steps are what the envelope lets through
     assert s.rrt.workspace_min == s.envelope.workspace_min == (-0.2, -0.2)
@@ -67,7 +67,6 @@ def test_settings_from_parameters():
     ({'workspace_margin': 0.3}, 'leaves no workspace'),
     ({'max_samples': 0}, 'max_samples'),
     ({'steer': 1.5}, 'steer'),
-    ({'extend_steps': 0}, 'extend_steps'),
     ({'push_rollouts': -1}, 'push_rollouts'),
     ({'replan_threshold': 0.0}, 'replan_threshold'),
     ({'max_replans': 0}, 'max_replans'),

@@ -244,14 +244,20 @@ def test_steer_direction_goes_round_then_behind_then_pushes():
     assert np.allclose(direction((-0.05, 0.005)), (1.0, 0.0))              # aligned behind: push toward the goal
     d = direction((-0.05, 0.04))                                            # behind, off the line: onto it
     assert d[1] < 0 and abs(d[0]) < abs(d[1])
-    assert np.allclose(np.abs(direction((0.03, 0.01))), (0.0, 1.0))        # goal side, close: sideways first
-    assert direction((0.03, 0.01))[1] > 0                                   # ... on the side it already is
+    d = direction((0.03, 0.01))                                             # goal side, close: round it,
+    assert d[1] > 0.9 and d @ (0.03, 0.01) >= 0                             # on its side, never into it
     assert direction((0.03, 0.08))[0] < 0                                   # clear of it: back toward behind
+    # the straight way to behind clears it: taken at once (to beside the approach point, (-0.05, 0.025))
+    assert np.allclose(direction((0.02, 0.07)), np.array([-0.07, -0.045]) / np.hypot(0.07, 0.045))
+    # beside it, the straight way would cross it: round it, tangentially (moving away from the goal side)
+    d = direction((0.0, 0.05))
+    assert d[0] < 0 and abs(d[1]) < 0.2
     assert np.allclose(rrt.steer_direction(np.array([[0.0, 0.0], [0.1, 0.1]]), target, -1, 0), (0.0, 0.0))
-    # a big object (pusher and object touch at 6 cm): 6 cm beside it is not clear yet, so still sideways
+    # a big object (pusher and object touch at 6 cm): 6 cm beside it is inside the way round (7.5 cm)
     beside = np.array([[0.0, 0.06], [0.0, 0.0]])
     assert rrt.steer_direction(beside, target, 1, 0)[0] < 0                        # small: go round
-    assert np.allclose(rrt.steer_direction(beside, target, 1, 0, touch=0.06), (0.0, 1.0))
+    big = rrt.steer_direction(beside, target, 1, 0, touch=0.06)
+    assert big[0] < 0 and big[1] > 0                                               # big: round it, moving out
     far_behind = rrt.steer_direction(np.array([[-0.12, 0.03], [0.0, 0.0]]), target, 1, 0, touch=0.06)
     assert np.allclose(far_behind, (-0.075 + 0.12, -0.03))                         # to 1.5 cm beyond touching
 
@@ -373,26 +379,6 @@ def test_session_plans_from_the_pusher_where_the_robot_has_it():
     off = PlanningSession(_PlacingToy(), _one_object_task(), NAMES, RRTConfig(max_samples=300), place_pusher=False)
     off.set_pusher_position([-0.12, 0.0, 0.045])
     assert off.cycle(_Obs(seen), now_s=10.0, observation_stamp_s=10.0).pusher_error is None
-
-
-def test_extending_toward_one_target_grows_smaller_trees():
-    """Two discs, each to its own region: repeating a steered step toward the same target (up to 5 times,
-    RRT-Connect style) solves every seed with a smaller median tree than the paper's one step per target."""
-    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
-                 'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
-    sizes = {}
-    for k in (1, 5):
-        results = [LatentRRT(ToyPushModel(), task, NAMES, RRTConfig(max_samples=3000, max_seconds=60, seed=seed,
-                                                                    extend_steps=k, push_rollouts=0))
-                   .plan(_state((-0.12, 0.05), (-0.04, 0.0), (0.05, 0.08))) for seed in range(6)]
-        assert all(r.solved for r in results) or k == 1
-        sizes[k] = np.median([r.tree_size for r in results])
-    assert sizes[5] < 0.75 * sizes[1]
-
-
-def test_extend_steps_must_be_positive():
-    with pytest.raises(ValueError, match='extend_steps'):
-        RRTConfig(extend_steps=0)
 
 
 def test_push_rollouts_seed_the_tree_with_a_solution():
