@@ -19,6 +19,7 @@ planner_node:
     rrt_batch: 16                          # expansions per batched model call
     seed: 0
     steer: 0.9                             # P(an RRT action is a push-steered one, not random); 0 = the paper
+    contact_tolerance: 0.02                # m: at a box's back this close to the push line, keep pushing (0 = back off)
     push_rollouts: 8                       # greedy push sequences tried in the model before the search (0 = the paper)
     push_rollout_steps: 80                 # the longest one, per object to push
     shortcut: true                         # straighten free-space pusher moves (checked with the model)

@@ -133,10 +133,10 @@ def _pair(values: Mapping, name: str) -> tuple[float, float]:
 def settings_from_parameters(values: Mapping) -> PlannerSettings:
     """Build and cross-check the configs from planner_node's parameter values.
 
-    Keys: max_samples, max_seconds, rrt_batch, seed, steer, push_rollouts, push_rollout_steps, shortcut,
-    replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height, max_step,
-    max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance. Raises ``ValueError`` naming
-    the parameter at fault.
+    Keys: max_samples, max_seconds, rrt_batch, seed, steer, contact_tolerance, push_rollouts, push_rollout_steps,
+    shortcut, replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height,
+    max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance. Raises
+    ``ValueError`` naming the parameter at fault.
     The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
     """
     lo, hi = _pair(values, 'workspace_min'), _pair(values, 'workspace_max')
@@ -151,10 +151,11 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
         rrt = RRTConfig(max_samples=int(values['max_samples']), max_seconds=float(values['max_seconds']),
                         batch=int(values['rrt_batch']), step=float(values['max_step']), workspace_min=lo,
                         workspace_max=hi, seed=int(values['seed']), steer=float(values['steer']),
+                        contact_tolerance=float(values['contact_tolerance']),
                         push_rollouts=int(values['push_rollouts']),
                         push_rollout_steps=int(values['push_rollout_steps']), shortcut=bool(values['shortcut']))
     except ValueError as exc:
-        raise ValueError(f'planner parameters (max_samples, max_seconds, rrt_batch, steer, '
+        raise ValueError(f'planner parameters (max_samples, max_seconds, rrt_batch, steer, contact_tolerance, '
                          f'push_rollouts, push_rollout_steps): {exc}') from None
     if not (math.isfinite(float(values['replan_threshold'])) and float(values['replan_threshold']) > 0):
         raise ValueError(f'parameter replan_threshold: must be > 0 m, got {values["replan_threshold"]}')

@@ -125,6 +125,9 @@ PARAMETERS: dict[str, tuple] = {
     'seed': (0, 'LS-RRT random seed', _ints(0, 2**31 - 1)),
     'steer': (RRTConfig.steer, 'LS-RRT: probability that an action is steered (around, behind and through the '
                                'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
+    'contact_tolerance': (RRTConfig.contact_tolerance, "LS-RRT steering: a pusher at an object's back within this "
+                                                       '(m) of the push line keeps pushing, aimed back onto the line '
+                                                       '(0 = it backs off to re-align)', _floats(0.0, 0.1)),
     'push_rollouts': (RRTConfig.push_rollouts, 'LS-RRT: greedy push sequences (each object in turn pushed into its '
                                                'region, in several orders and aim points) rolled out in the model '
                                                'before the search; the best seeds the tree (0 = the paper)',

@@ -46,7 +46,7 @@ class RRTConfig:
                                           # paper has no steering function (0)
     align_tolerance: float = 0.008        # m: the pusher pushes once it is this close to the line behind the object
                                           # (further off, a push turns the box and slides it sideways)
-    contact_tolerance: float = 0.0        # m: a pusher already at the object's back (within this of the line) keeps
+    contact_tolerance: float = 0.02       # m: a pusher already at the object's back (within this of the line) keeps
                                           # pushing, aimed through a point ahead of the object on the line, which
                                           # steers it back onto the line, instead of backing off to re-align (0: off)
     push_rollouts: int = 8                # before the search, roll out this many greedy push sequences in the model
@@ -80,6 +80,8 @@ class RRTConfig:
     def __post_init__(self) -> None:
         if self.node_selection not in NODE_SELECTION:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
+        if not (self.contact_tolerance >= 0 and self.step_cost >= 0):
+            raise ValueError('contact_tolerance and step_cost must be >= 0 (m)')
         if self.push_rollouts < 0 or self.push_rollout_steps < 1:
             raise ValueError('push_rollouts must be >= 0 and push_rollout_steps >= 1')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:

@@ -38,7 +38,7 @@ from nerfdyn_planner.session import CycleResult, PlanningSession
 from nerfdyn_planner.tasks import GoalRegion, Task
 
 PARAMS = {
-    'max_samples': 200, 'max_seconds': 5.0, 'rrt_batch': 8, 'seed': 3, 'steer': 0.25,
+    'max_samples': 200, 'max_seconds': 5.0, 'rrt_batch': 8, 'seed': 3, 'steer': 0.25, 'contact_tolerance': 0.01,
     'push_rollouts': 4, 'push_rollout_steps': 30, 'shortcut': True, 'replan_threshold': 0.02, 'max_replans': 7,
     'reuse_plan': False,
     'workspace_min': [-0.2, -0.2], 'workspace_max': [0.2, 0.2], 'workspace_margin': 0.0, 'push_height': 0.045,
@@ -52,7 +52,7 @@ def test_settings_from_parameters():
     s = settings_from_parameters(PARAMS)
     assert (s.rrt.max_samples, s.rrt.max_seconds, s.rrt.batch, s.rrt.seed) == (200, 5.0, 8, 3)
     assert (s.rrt.steer, s.rrt.shortcut) == (0.25, True)
-    assert (s.rrt.push_rollouts, s.rrt.push_rollout_steps) == (4, 30)
+    assert (s.rrt.contact_tolerance, s.rrt.push_rollouts, s.rrt.push_rollout_steps) == (0.01, 4, 30)
     assert s.rrt.step == s.envelope.max_step == 0.0195      # planned steps are what the envelope lets through
     assert s.rrt.workspace_min == s.envelope.workspace_min == (-0.2, -0.2)
     assert (s.mpc.replan_threshold, s.mpc.max_replans, s.mpc.reuse_plan) == (0.02, 7, False)
@@ -68,6 +68,7 @@ def test_settings_from_parameters():
     ({'max_samples': 0}, 'max_samples'),
     ({'steer': 1.5}, 'steer'),
     ({'push_rollouts': -1}, 'push_rollouts'),
+    ({'contact_tolerance': -0.01}, 'contact_tolerance'),
     ({'replan_threshold': 0.0}, 'replan_threshold'),
     ({'max_replans': 0}, 'max_replans'),
     ({'observation_timeout_s': 0.0}, 'observation_timeout_s'),

@@ -425,12 +425,13 @@ def test_step_cost_ends_an_unsolved_plan_at_a_nearer_node():
 
 
 def test_contact_tolerance_keeps_pushing_instead_of_backing_off():
-    """The pusher at a disc's back, 1.2 cm off the push line (+x): by default it backs off to re-align; with
-    contact_tolerance it pushes on, bending back toward the line."""
+    """The pusher at a disc's back, 1.2 cm off the push line (+x): without contact_tolerance it backs off to
+    re-align; with it (the default, 2 cm) it pushes on, bending back toward the line."""
     node = np.array([[-0.045, 0.012], [0.0, 0.0]])
     target = np.array([[0.0, 0.0], [0.1, 0.0]])
-    back = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
+    back = LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
+                     RRTConfig(contact_tolerance=0.0)).steer_direction(node, target, 1, 0, 0.04)
     on = LatentRRT(ToyPushModel(), _one_object_task(), NAMES,
-                   RRTConfig(contact_tolerance=0.02)).steer_direction(node, target, 1, 0, 0.04)
+                   RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
     assert back[0] < 0
     assert on[0] > 0 and on[1] < 0
