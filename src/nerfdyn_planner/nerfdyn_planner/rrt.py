@@ -7,7 +7,10 @@ goal); the node to expand is the one whose predicted centers are nearest to g; t
 (a planar pusher translation of ``step`` meters) or, with probability ``steer``, steered: round the
 object the target pushes, onto the line behind it, then through it toward its goal (our addition; the
 paper's search is ``steer=0``); the model predicts the child; the sparse goal cost (objects outside
-their regions) comes from the model's own predicted centers. After the search, the path's free-space
+their regions) comes from the model's own predicted centers. Before the search, greedy push sequences
+(each object in turn pushed along the steered line into its region) are rolled out in the model and the
+best becomes a branch of the tree (``push_rollouts``, ours; 0 is the paper's search; when one solves the
+task, there is no search). After the search, the path's free-space
 pusher moves (to the solution, or to the best node when unsolved) are straightened where the model
 confirms no object moves (``shortcut``). Nothing here reads
 simulator ground truth. Expansions run in batches (one batched model call per ``batch`` children).
@@ -343,17 +346,28 @@ class LatentRRT:
                 out[b] = step
         return out
 
+    def _aim(self, region, xy: np.ndarray, kind: int) -> np.ndarray:
+        """(2,) where a push rollout aims an object now at xy (2,): the region's center (kind 0), the
+        region's point nearest to it, 1 cm inside (kind 1: the shortest push), else a jittered point."""
+        if kind == 0:
+            return region.center
+        if kind == 1:
+            inset = np.minimum(0.01, region.size / 2 - 1e-3)
+            lo, hi = np.array([region.xmin, region.ymin]), np.array([region.xmax, region.ymax])
+            return np.clip(xy, lo + inset, hi - inset)
+        return region.center + self.rng.uniform(-0.3, 0.3, 2) * region.size
+
     def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int):
         """Greedy push sequences rolled out in the model from ``root``, for seeding the tree.
 
         Each of ``push_rollouts`` variants takes the objects outside their regions in one order (all
         orders are tried before any repeats) and pushes each toward an aim point in its region (the
-        center, then jittered points) with :meth:`steer_direction`: round the object, onto the line behind
-        it, through it, until the model has it in its region; an object knocked out of its region on the
-        way is taken again at the end. A variant stops when it solves the task, pushes an object toward
-        the border, makes no progress for 20 steps on one object or leaves the pusher no move. All live variants step in
-        one batched model call, for at most ``push_rollout_steps`` steps per object to push and within
-        ``budget`` expansions.
+        center, then the nearest point, then jittered points) with :meth:`steer_direction`: round the
+        object, onto the line behind it, through it, until the model has it in its region; an object
+        knocked out of its region on the way is taken again at the end. A variant stops when it solves
+        the task, pushes an object toward the border, makes no progress for 20 steps on one object or
+        leaves the pusher no move. All live variants step in one batched model call, for at most
+        ``push_rollout_steps`` steps per object to push and within ``budget`` expansions.
 
         Returns: the branch of the variant that solved the task in the fewest steps, else of the one that
         ended nearest the goals — (actions (T, 2), states (T), centers (T, m, 2), costs (T), dists (T),
@@ -370,8 +384,7 @@ class LatentRRT:
         rng.shuffle(orders)
         rollouts = []
         for v in range(cfg.push_rollouts):
-            jitter = v >= len(orders)
-            aims = {i: g.center + (rng.uniform(-0.3, 0.3, 2) * g.size if jitter else 0.0) for i, g in regions.items()}
+            aims = {i: self._aim(g, root_com[i], v // len(orders)) for i, g in regions.items()}
             rollouts.append(_PushRollout(list(orders[v % len(orders)]), aims, root, root_com,
                                          float(border_violation(root_com[None])[0])))
         lo, hi = self._lo_hi(cfg.pusher_margin)

@@ -435,3 +435,13 @@ def test_contact_tolerance_keeps_pushing_instead_of_backing_off():
                    RRTConfig()).steer_direction(node, target, 1, 0, 0.04)
     assert back[0] < 0
     assert on[0] > 0 and on[1] < 0
+
+
+def test_push_rollout_aims_center_then_nearest_point_then_jittered():
+    rrt = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(seed=0))
+    region = _one_object_task().goals['blue']                   # x 0.08..0.17, y -0.05..0.05
+    xy = np.array([-0.04, 0.12])
+    assert np.allclose(rrt._aim(region, xy, 0), region.center)
+    assert np.allclose(rrt._aim(region, xy, 1), (0.09, 0.04))    # the nearest corner, 1 cm inside
+    jittered = rrt._aim(region, xy, 2)
+    assert region.contains(jittered) and not np.allclose(jittered, region.center)
