@@ -128,7 +128,6 @@ class PlanResult:
                 'expansions_per_second': self.expansions_per_second, **self.stats}
 
 
-
 def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     """Distance (m) from ``point`` (2,) to the segment a–b (2,)."""
     ab = b - a
@@ -189,6 +188,7 @@ class _PushRollout:
         else:
             self.stalled += 1
             self.alive = self.stalled < self.STALL_STEPS
+
 
 class GoalCost:
     """The sparse cost C_g on predicted centers: the number of goal objects outside their regions, plus
@@ -357,7 +357,8 @@ class LatentRRT:
             return np.clip(xy, lo + inset, hi - inset)
         return region.center + self.rng.uniform(-0.3, 0.3, 2) * region.size
 
-    def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int):
+    def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int,
+                      deadline: float = np.inf):
         """Greedy push sequences rolled out in the model from ``root``, for seeding the tree.
 
         Each of ``push_rollouts`` variants takes the objects outside their regions in one order (all
@@ -367,7 +368,8 @@ class LatentRRT:
         knocked out of its region on the way is taken again at the end. A variant stops when it solves
         the task, pushes an object toward the border, makes no progress for 20 steps on one object or
         leaves the pusher no move. All live variants step in one batched model call, for at most
-        ``push_rollout_steps`` steps per object to push and within ``budget`` expansions.
+        ``push_rollout_steps`` steps per object to push, within ``budget`` expansions and until
+        ``deadline`` (``time.monotonic()``).
 
         Returns: the branch of the variant that solved the task in the fewest steps, else of the one that
         ended nearest the goals — (actions (T, 2), states (T), centers (T, m, 2), costs (T), dists (T),
@@ -408,7 +410,7 @@ class LatentRRT:
                     continue
                 live.append(r)
                 acts.append(step)
-            if not live or expansions + len(live) > budget:
+            if not live or expansions + len(live) > budget or time.monotonic() > deadline:
                 break
             children = self.model.step_batch([r.state for r in live],
                                              torch.as_tensor(np.stack(acts), dtype=torch.float32))
@@ -565,7 +567,7 @@ class LatentRRT:
             N += 1
             return True
 
-        seeded = greedy = 0
+        seeded = rolled = 0
         if seed_actions is not None and solved_at < 0:
             for act in np.asarray(seed_actions, np.float64)[:cfg.max_samples - 1]:
                 child = self.model.step_batch([states[N - 1]], torch.as_tensor(act[None], dtype=torch.float32))[0]
@@ -580,7 +582,7 @@ class LatentRRT:
         if cfg.push_rollouts > 0 and solved_at < 0 and cfg.node_selection == 'nearest':
             branch, spent = self.push_rollouts(root, goal_cost, radii if radii is not None else
                                                (footprints(root) if footprints is not None else None),
-                                               border_violation, cfg.max_samples - N)
+                                               border_violation, cfg.max_samples - N, t0 + cfg.max_seconds)
             expansions += spent
             if branch is not None:
                 par = 0
@@ -588,7 +590,7 @@ class LatentRRT:
                     if not add(st, c, cost, dist, v, par, act):
                         break
                     par = N - 1
-                    greedy += 1
+                    rolled += 1
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
@@ -622,8 +624,8 @@ class LatentRRT:
         if cfg.shortcut:                 # a solution's path, or the path to the best node when unsolved
             plan_states, plan_actions, plan_com, saved = self.shortcut(plan_states, plan_actions, plan_com, pusher)
         stats = {'pruned': pruned, 'min_cost': int(costs[:N].min()), 'missing_goal_objects': goal_cost.missing,
-                 'seeded_steps': seeded, 'push_rollout_steps': greedy,
-                 'solved_by_push_rollout': bool(solved_at > seeded and solved_at <= seeded + greedy),
+                 'seeded_steps': seeded, 'rollout_branch_steps': rolled,
+                 'solved_by_push_rollout': bool(seeded < solved_at <= seeded + rolled),
                  'solved_by_seed': bool(0 < solved_at <= seeded),
                  'shortcut_steps': saved, 'seconds_total': time.monotonic() - t0}
         return PlanResult(solved_at >= 0, plan_actions, plan_com, plan_com[:, pusher], plan_states,

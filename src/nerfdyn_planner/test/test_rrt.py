@@ -393,7 +393,7 @@ def test_push_rollouts_seed_the_tree_with_a_solution():
     result = LatentRRT(model, task, NAMES,
                        RRTConfig(max_samples=3000, max_seconds=60, seed=0, push_rollouts=8)).plan(root)
     assert result.solved and result.stats['solved_by_push_rollout']
-    assert result.tree_size == result.stats['push_rollout_steps'] + 1 < plain.tree_size / 5
+    assert result.tree_size == result.stats['rollout_branch_steps'] + 1 < plain.tree_size / 5
     assert np.all(np.linalg.norm(result.actions, axis=1) <= 0.02 + 1e-6)
     _, replayed = _rollout(model, root, result.actions)
     # a shortcut may drop a nudge below free_motion (2 mm); the path keeps the states after it
@@ -402,12 +402,17 @@ def test_push_rollouts_seed_the_tree_with_a_solution():
     assert cost[0] == 0
 
 
-def test_push_rollouts_do_nothing_when_every_object_is_home():
+def test_push_rollouts_do_nothing_when_every_object_is_home_or_time_is_up():
     task = _one_object_task()
     rrt = LatentRRT(ToyPushModel(), task, NAMES, RRTConfig(push_rollouts=4))
-    root = _state((-0.12, 0.0), (0.12, 0.0))
-    branch, spent = rrt.push_rollouts(root, GoalCost(task, (1, 2), NAMES[:2]), None, lambda c: np.zeros(len(c)), 100)
+    cost, no_border = GoalCost(task, (1, 2), NAMES[:2]), lambda c: np.zeros(len(c))
+    branch, spent = rrt.push_rollouts(_state((-0.12, 0.0), (0.12, 0.0)), cost, None, no_border, 100)
     assert branch is None and spent == 0
+    away = _state((-0.12, 0.0), (-0.04, 0.0))
+    branch, spent = rrt.push_rollouts(away, cost, None, no_border, 100, deadline=0.0)     # the plan's time is up
+    assert branch is None and spent == 0
+    branch, spent = rrt.push_rollouts(away, cost, None, no_border, 100)
+    assert branch is not None and spent > 0
 
 
 
