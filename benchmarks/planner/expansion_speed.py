@@ -54,7 +54,8 @@ def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: boo
         root = wm.encode_observation(obs)
         # a run that solves its task stops early: the rate is per expansion either way
         for seed in ((i, 100 + i) if replan else (i,)):
-            cfg = RRTConfig(max_samples=samples, max_seconds=600, batch=batch, seed=seed)
+            cfg = RRTConfig(max_samples=samples, max_seconds=600, batch=batch, seed=seed,
+                            push_rollouts=0)   # the search's own expansions, not a rollout that may solve at once
             res = LatentRRT(wm, task, names, cfg).plan(root)
         rates.append(res.expansions_per_second)
         trees.append(res.tree_size)
