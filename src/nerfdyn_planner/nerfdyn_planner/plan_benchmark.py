@@ -22,6 +22,11 @@ import numpy as np
 
 CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_tree': ('full', 'random')}
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
+# the planner options a run may set (None: the library's default), by the config they go to
+RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
+               'shortcut')
+SESSION_OPTIONS = ('place_pusher', 'goal_margin')
+MPC_OPTIONS = ('action_noise', 'reuse_plan')
 
 
 def observation_from_cell(cell, masker, stamp_ns: int):
@@ -51,13 +56,11 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     task = random_task(n, seed)
     masker = Masker(load_object_table())
     rrt = RRTConfig(max_samples=args.max_samples, max_seconds=args.max_seconds, node_selection=selection,
-                    seed=seed, batch=args.batch,
-                    **_given(args, 'steer', 'shortcut', 'progress_quantile', 'push_rollouts',
-                            'push_rollout_steps', 'contact_tolerance', 'step_cost'))
+                    seed=seed, batch=args.batch, **_given(args, *RRT_OPTIONS))
     clock = {'now': 0.0}
-    mpc = MPCConfig(max_replans=args.max_replans, **_given(args, 'action_noise', 'reuse_plan'))
+    mpc = MPCConfig(max_replans=args.max_replans, **_given(args, *MPC_OPTIONS))
     session = PlanningSession(model, task, masker.table.names, rrt, mpc, clock=lambda: clock['now'],
-                              **_given(args, 'place_pusher', 'goal_margin'))
+                              **_given(args, *SESSION_OPTIONS))
     t0 = time.monotonic()
     pushes, status, reason = 0, 'timeout', None
     trace: list[dict] = []
@@ -242,8 +245,7 @@ def merge(paths: list[str], out: Path) -> int:
 
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
-            'max_cycles', 'steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps',
-            'contact_tolerance', 'step_cost', 'shortcut', 'place_pusher', 'goal_margin', 'action_noise', 'reuse_plan')
+            'max_cycles', *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS)
     out = []
     for k in keys:
         if a.get(k) is None:               # runs from before the option existed, or its default

@@ -326,6 +326,11 @@ class LatentRRT:
             tangent = -tangent                              # the way that leads behind it
         return tangent + max(clear - dist, 0.0) / clear * r / dist
 
+    def _step_along(self, direction: np.ndarray) -> np.ndarray | None:
+        """(2,) a move of at most ``step`` along ``direction`` (2,); None if it has no direction."""
+        norm = np.linalg.norm(direction)
+        return direction / norm * min(self.cfg.step, norm) if norm >= 1e-6 else None
+
     def steer_actions(self, actions: np.ndarray, node_com: np.ndarray, targets: np.ndarray, pushed: np.ndarray,
                       pusher: int, radii: np.ndarray | None = None) -> np.ndarray:
         """Replace, with probability ``steer``, a random action (B, 2) by a ``step``-long one along
@@ -336,11 +341,9 @@ class LatentRRT:
         for b in np.flatnonzero(self.rng.random(len(actions)) < self.cfg.steer):
             j = int(pushed[b])
             touch = float(radii[j] + radii[pusher]) if radii is not None and j >= 0 else None
-            d = self.steer_direction(node_com[b], targets[b], j, pusher, touch)
-            norm = np.linalg.norm(d)
-            if norm < 1e-6:
+            step = self._step_along(self.steer_direction(node_com[b], targets[b], j, pusher, touch))
+            if step is None:
                 continue
-            step = d / norm * min(self.cfg.step, norm)
             p = node_com[b, pusher]
             if np.all(p + step >= lo) and np.all(p + step <= hi):
                 out[b] = step
@@ -384,11 +387,11 @@ class LatentRRT:
             return None, 0
         orders = list(itertools.permutations(outside))
         rng.shuffle(orders)
+        root_violation = float(border_violation(root_com[None])[0])
         rollouts = []
         for v in range(cfg.push_rollouts):
             aims = {i: self._aim(g, root_com[i], v // len(orders)) for i, g in regions.items()}
-            rollouts.append(_PushRollout(list(orders[v % len(orders)]), aims, root, root_com,
-                                         float(border_violation(root_com[None])[0])))
+            rollouts.append(_PushRollout(list(orders[v % len(orders)]), aims, root, root_com, root_violation))
         lo, hi = self._lo_hi(cfg.pusher_margin)
         expansions = 0
         for _ in range(cfg.push_rollout_steps * len(outside)):
@@ -402,9 +405,8 @@ class LatentRRT:
                 target[j] = r.aims[j]
                 touch = float(radii[j] + radii[pusher]) if radii is not None else None
                 d = self.steer_direction(r.com, target, j, pusher, touch)
-                norm = np.linalg.norm(d)
-                step = d / norm * min(cfg.step, norm) if norm > 1e-6 else d
-                step = np.clip(r.com[pusher] + step, lo, hi) - r.com[pusher]
+                step = self._step_along(d)
+                step = np.clip(r.com[pusher] + (d if step is None else step), lo, hi) - r.com[pusher]
                 if np.linalg.norm(step) < 1e-3:
                     r.alive = False
                     continue
@@ -542,7 +544,8 @@ class LatentRRT:
         objects = np.arange(m) != pusher
         # footprints from the model's occupancy at the root (objects keep their shape when pushed)
         footprints = getattr(self.model, 'footprint_radii', None)
-        radii = footprints(root) if footprints is not None and cfg.steer > 0 else None
+        steering = cfg.steer > 0 or cfg.push_rollouts > 0
+        radii = footprints(root) if footprints is not None and steering else None
 
         def border_violation(c: np.ndarray) -> np.ndarray:
             """(B,) summed distance (m) of the objects' centers (B, m, 2) beyond the inner workspace."""
@@ -580,9 +583,8 @@ class LatentRRT:
                 if solved_at >= 0:
                     break
         if cfg.push_rollouts > 0 and solved_at < 0 and cfg.node_selection == 'nearest':
-            branch, spent = self.push_rollouts(root, goal_cost, radii if radii is not None else
-                                               (footprints(root) if footprints is not None else None),
-                                               border_violation, cfg.max_samples - N, t0 + cfg.max_seconds)
+            branch, spent = self.push_rollouts(root, goal_cost, radii, border_violation, cfg.max_samples - N,
+                                               t0 + cfg.max_seconds)
             expansions += spent
             if branch is not None:
                 par = 0

@@ -415,7 +415,6 @@ def test_push_rollouts_do_nothing_when_every_object_is_home_or_time_is_up():
     assert branch is not None and spent > 0
 
 
-
 def test_step_cost_ends_an_unsolved_plan_at_a_nearer_node():
     """Same tree (same seed), no solution within the budget: with a cost per step the plan ends at a node
     no deeper than the nearest one, and a high cost ends it well short of it."""
