@@ -25,8 +25,8 @@ DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
                'shortcut')
-SESSION_OPTIONS = ('place_pusher', 'goal_margin')
-MPC_OPTIONS = ('action_noise', 'reuse_plan')
+SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin')
+MPC_OPTIONS = ('action_noise', 'reuse_plan', 'replan_threshold')
 
 
 def observation_from_cell(cell, masker, stamp_ns: int):
@@ -204,6 +204,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MPC: direction noise (rad) of the tracking sequences; default: MPCConfig's")
     p.add_argument('--reuse-plan', action=argparse.BooleanOptionalAction,
                    help="MPC: a replan starts from the rest of the old plan; default: MPCConfig's (on)")
+    p.add_argument('--replan-threshold', type=float,
+                   help="MPC: replan when an observed center is this far (m) from the plan's; default: MPCConfig's")
+    p.add_argument('--hold-margin', type=float,
+                   help="an object the model has this far (m) inside its region counts as placed (its region is "
+                        "shrunk by this, not goal_margin); default: PlanningSession's")
     p.add_argument('--goal-margin', type=float,
                    help="plan for goal regions shrunk by this much (m) on each side; default: PlanningSession's")
     p.add_argument('--max-pushes', type=int, default=60)

@@ -82,7 +82,7 @@ from nerfdyn_planner.planner_logic import (
     task_problems,
 )
 from nerfdyn_planner.rrt import RRTConfig
-from nerfdyn_planner.session import GOAL_MARGIN, PlanningSession
+from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession
 from nerfdyn_planner.tasks import TaskError, load_task
 
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -141,6 +141,9 @@ PARAMETERS: dict[str, tuple] = {
                                          'on from it)', {}),
     'goal_margin': (GOAL_MARGIN, 'plan for goal regions shrunk by this much (m) on each side: the model\'s centers are '
                           '~1 cm off, and a box pushed just inside a region may be just outside', _floats(0.0, 0.1)),
+    'hold_margin': (HOLD_MARGIN, 'while another object is out, one the model already has this far (m) inside its '
+                                 'region counts as placed (its region shrunk by this, not goal_margin); at most '
+                                 'goal_margin', _floats(0.0, 0.1)),
     'place_pusher': (True, 'put the pusher node where the robot has it (its last reached command or measured pose), '
                            'not where the images put it (they are off by up to 2 cm when boxes occlude it)', {}),
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
@@ -244,8 +247,12 @@ class PlannerNode(Node):
                                f'autoencoder {self.checkpoint_path} {world_model.cfg.latent_dim}-d')
         self.model = InterruptibleModel(world_model)
         s = self.settings
-        self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
-                                       goal_margin=float(p['goal_margin']), place_pusher=bool(p['place_pusher']))
+        try:
+            self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
+                                           goal_margin=float(p['goal_margin']), hold_margin=float(p['hold_margin']),
+                                           place_pusher=bool(p['place_pusher']))
+        except ValueError as exc:
+            raise StartupError(f'parameters goal_margin, hold_margin: {exc}') from None
         self.loop = PlannerLoop(self.session, s.loop, enabled=p['autostart'], now_s=self._now_s, model=self.model,
                                 warn=self.get_logger().warn,
                                 reason=f'waiting for the calibration file {self.calibration_path}')

@@ -56,6 +56,7 @@ def shrink_goals(task: Task, margin: float) -> Task:
 
 
 GOAL_MARGIN = 0.02        # m: goal regions are planned for shrunk by this (see PlanningSession)
+HOLD_MARGIN = 0.005       # m: an object this far inside its region counts as placed (see PlanningSession)
 
 
 class PlanningSession:
@@ -63,7 +64,8 @@ class PlanningSession:
 
     def __init__(self, model, task: Task, label_names: Sequence[str], rrt: RRTConfig | None = None,
                  mpc: MPCConfig | None = None, envelope: EnvelopeConfig | None = None, goal_margin: float = GOAL_MARGIN,
-                 clock=None, place_pusher: bool = True, clean_pusher_tolerance: float = 0.004):
+                 clock=None, place_pusher: bool = True, clean_pusher_tolerance: float = 0.004,
+                 hold_margin: float = HOLD_MARGIN):
         self.model = model
         self.task = task
         # the robot knows where its pusher is (the envelope's reference: the last command it reached, or
@@ -79,8 +81,14 @@ class PlanningSession:
         # counts); plan_benchmark passes the simulator's clock, which stands still while it computes
         self.clock = clock
         # plan for regions shrunk by goal_margin: the model's centers are ~1 cm off, and a pushed box
-        # slides on a little, so a center just inside the region in the model can be outside on the table
+        # slides on a little, so a center just inside the region in the model can be outside on the table.
+        # An object the model already has hold_margin inside its region counts as placed (its region is
+        # shrunk by hold_margin only) while it stays there and another object is still out: the planner
+        # does not leave a box half-way to push one that is in already a little deeper; that comes last
+        if not 0.0 <= hold_margin <= goal_margin:
+            raise ValueError(f'hold_margin must be in [0, goal_margin = {goal_margin}] m, got {hold_margin}')
         self.planning_task = shrink_goals(task, goal_margin)
+        self._held_goals = shrink_goals(task, hold_margin).goals if hold_margin < goal_margin else None
         self.label_names = tuple(label_names)
         self.controller = MPCController(model, self.planning_task, label_names, rrt, mpc)
         self.envelope = SafetyEnvelope(envelope)
@@ -117,6 +125,7 @@ class PlanningSession:
         if state.pusher < 0:
             return self._done(CycleResult(None, 'encode_failed', 'the pusher is not visible', None, t_enc,
                                           centers=centers), t0)
+        self.controller.task = self._task_for(centers)
         decision = self.controller.step(state)
         if decision.action is None:
             return self._done(CycleResult(None, decision.status, decision.info.get('reason'), decision, t_enc,
@@ -136,6 +145,20 @@ class PlanningSession:
             return self._done(CycleResult(None, 'rejected', reason, decision, t_enc, centers=centers), t0)
         return self._done(CycleResult(command, decision.status, None, decision, t_enc, centers=centers,
                                       pusher_error=pusher_error), t0)
+
+    def _task_for(self, centers: dict) -> Task:
+        """The task planned for, given the objects' centers (name → (3,)): each goal region shrunk by
+        goal_margin, or by hold_margin for an object already that far inside while some other object is
+        not (once all are, the last pushes take every one goal_margin in, as without holding)."""
+        if self._held_goals is None:
+            return self.planning_task
+        held = {name for name, region in self._held_goals.items()
+                if name in centers and region.contains(centers[name][:2])}
+        if not held or len(held) == len(self._held_goals):
+            return self.planning_task
+        goals = {name: self._held_goals[name] if name in held else region
+                 for name, region in self.planning_task.goals.items()}
+        return Task(goals, None, self.task.workspace, self.task.name)
 
     def _placed(self, state, ref: np.ndarray):
         """(state with the pusher at ref's xy, the encoded pusher's xy error in m)."""

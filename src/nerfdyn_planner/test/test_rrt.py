@@ -233,6 +233,39 @@ def test_session_commands_pass_the_envelope_and_stale_ones_do_not():
     assert session.summary()['envelope']['stale_observation'] == 1
 
 
+def test_session_holds_a_box_that_is_in_already_while_another_is_out():
+    """Blue is 1 cm inside its region (less than goal_margin, more than hold_margin): the session plans
+    only yellow's push and leaves blue where it is. Once yellow is 1 cm inside too, nothing is held: the
+    regions are shrunk by goal_margin again and the task is done only when both are that far in. With
+    hold_margin = goal_margin blue counts as outside from the start and the plan pushes it deeper."""
+    from nerfdyn_planner.session import PlanningSession
+
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
+                 'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
+    s = _state((-0.12, 0.05), (0.16, 0.0), (-0.04, -0.04))           # blue 1 cm inside its region's right side
+
+    def first_plan(**margins):
+        session = PlanningSession(_ToySession(), task, NAMES, RRTConfig(max_samples=3000, seed=0), **margins)
+        session.set_pusher_position([-0.12, 0.05, 0.045])
+        res = session.cycle(_Obs(s), now_s=10.0, observation_stamp_s=10.0)
+        assert res.status == 'replanned' and res.decision.plan.solved
+        path = res.decision.plan.com_path
+        return session, np.linalg.norm(path[-1] - path[0], axis=1)   # how far each node moves over the plan
+
+    held, moved = first_plan()
+    assert moved[1] < 1e-6 and moved[2] > 0.03                       # blue untouched, yellow pushed home
+    assert held.controller.task.goals['blue'].xmax == pytest.approx(0.165)
+    both_in = _state((0.0, 0.1), (0.16, 0.0), (-0.09, -0.09))        # both 1 cm inside
+    assert held.cycle(_Obs(both_in), now_s=11.0, observation_stamp_s=11.0).status != 'done'
+    assert held.controller.task is held.planning_task                # the last pushes: goal_margin for all
+    home = _state((0.0, 0.1), (0.125, 0.0), (-0.125, -0.125))        # both at their regions' centers
+    assert held.cycle(_Obs(home), now_s=12.0, observation_stamp_s=12.0).status == 'done'
+    _, moved = first_plan(hold_margin=0.02)
+    assert moved[1] > 0.005                                          # pushed toward 2 cm inside
+    with pytest.raises(ValueError, match='hold_margin'):
+        PlanningSession(_ToySession(), task, NAMES, hold_margin=0.03)
+
+
 def test_steer_direction_goes_round_then_behind_then_pushes():
     rrt = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(behind_distance=(0.04, 0.06)))
     target = np.array([[0.0, 0.0], [0.1, 0.0]])          # object 1 to (0.1, 0); the pusher's target unused
