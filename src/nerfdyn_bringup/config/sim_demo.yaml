@@ -64,7 +64,7 @@ planner_node:
     shortcut: true                         # straighten free-space pusher moves (checked with the model)
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
-    hold_margin: 0.005                     # m: a box this far inside counts as placed (not pushed deeper)
+    hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m
     max_replans: 20

@@ -207,8 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--replan-threshold', type=float,
                    help="MPC: replan when an observed center is this far (m) from the plan's; default: MPCConfig's")
     p.add_argument('--hold-margin', type=float,
-                   help="an object the model has this far (m) inside its region counts as placed (its region is "
-                        "shrunk by this, not goal_margin); default: PlanningSession's")
+                   help="while another object is out, one the model has this far (m) inside its region counts as "
+                        "placed (its region is shrunk by this, not goal_margin); default: PlanningSession's")
     p.add_argument('--goal-margin', type=float,
                    help="plan for goal regions shrunk by this much (m) on each side; default: PlanningSession's")
     p.add_argument('--max-pushes', type=int, default=60)
