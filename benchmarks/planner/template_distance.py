@@ -7,7 +7,9 @@ pusher's latent from a template: an earlier observation's stored feature volume,
 in the simulator the pusher drives from its start to 5 cm behind the box, on the start→box line, and
 the state is encoded there; the model then predicts 6 pushes of 1.9 cm through the box with the pusher
 placed (a) with this view's own template and (b) with the template of the start view (as far away as
-the pusher drove). Both predictions are compared with the box's true displacement in the simulator.
+the pusher drove). Both predictions are compared with the box's true displacement in the simulator;
+the summary also has the median ratio of the predicted (own template) to the true displacement, which
+shows whether a dynamics model under-predicts sustained pushes (``--dynamics`` picks the checkpoint).
 Writes benchmarks/planner/results/template_distance.json.
 """
 
@@ -71,13 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--tasks', type=int, default=20, help='1-box tasks (seeds first-seed..)')
     p.add_argument('--first-seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=1)
+    p.add_argument('--dynamics', help='dynamics checkpoint (default: the shipped full model)')
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     from nerfdyn_model.world_model import WorldModel
     from nerfdyn_perception.masks import Masker, load_object_table
 
-    model = WorldModel.load()
+    model = WorldModel.load(dynamics=args.dynamics)
     masker = Masker(load_object_table())
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.tasks):
@@ -88,7 +91,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * r['far_template_error_m']:.2f} cm (far)", flush=True)
     own = np.array([r['own_template_error_m'] for r in rows])
     far = np.array([r['far_template_error_m'] for r in rows])
-    summary = {'tasks': len(rows), 'own_template_error_mean_m': float(own.mean()),
+    ratio = np.array([r['own_template_displacement_m'] / r['true_displacement_m'] for r in rows
+                      if r['true_displacement_m'] > 0.01])
+    summary = {'tasks': len(rows), 'dynamics': args.dynamics or 'shipped full',
+               'own_template_error_mean_m': float(own.mean()),
+               'own_displacement_ratio_median': float(np.median(ratio)) if len(ratio) else None,
                'far_template_error_mean_m': float(far.mean()), 'own_template_error_median_m': float(np.median(own)),
                'far_template_error_median_m': float(np.median(far)), 'far_worse': int((far > own).sum())}
     out = {'pushes': PUSHES, 'step_m': STEP, 'behind_m': BEHIND, 'summary': summary, 'rows': rows}
