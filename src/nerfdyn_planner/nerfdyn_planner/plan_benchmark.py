@@ -26,7 +26,7 @@ DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
                'shortcut')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin')
-MPC_OPTIONS = ('action_noise', 'reuse_plan', 'replan_threshold')
+MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 
 
 def observation_from_cell(cell, masker, stamp_ns: int):
@@ -202,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "PlanningSession's (on)")
     p.add_argument('--action-noise', type=float,
                    help="MPC: direction noise (rad) of the tracking sequences; default: MPCConfig's")
+    p.add_argument('--tracking-pusher-weight', type=float, dest='pusher_weight', metavar='W',
+                   help="MPC: weight of the pusher against the boxes when a tracking sequence is scored against "
+                        "the plan's next centers; default: MPCConfig's")
     p.add_argument('--reuse-plan', action=argparse.BooleanOptionalAction,
                    help="MPC: a replan starts from the rest of the old plan; default: MPCConfig's (on)")
     p.add_argument('--replan-threshold', type=float,
