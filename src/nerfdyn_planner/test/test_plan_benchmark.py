@@ -43,3 +43,17 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     table = (merged / 'plan_benchmark.md').read_text()
     assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table
     assert '--first-seed 3' in table and '--steer 0.5' in table
+
+
+def test_planner_options_reach_their_configs():
+    """Every option flag names a field of the config it goes to (a wrong name would be a TypeError)."""
+    from nerfdyn_planner.mpc import MPCConfig
+    from nerfdyn_planner.rrt import RRTConfig
+
+    args = plan_benchmark.build_parser().parse_args(
+        ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
+         '--contact-tolerance', '0.01', '--no-shortcut'])
+    mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
+    rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
+    assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
+    assert (rrt.contact_tolerance, rrt.shortcut, rrt.pusher_weight) == (0.01, False, RRTConfig().pusher_weight)
