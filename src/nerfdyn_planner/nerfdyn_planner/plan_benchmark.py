@@ -27,6 +27,8 @@ RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_step
                'shortcut')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
+# options whose flag is not their field's name (MPCConfig.pusher_weight is not RRTConfig.pusher_weight)
+FLAG_NAMES = {'pusher_weight': 'tracking-pusher-weight'}
 
 
 def observation_from_cell(cell, masker, stamp_ns: int):
@@ -258,11 +260,11 @@ def _argv_of(a: dict) -> list[str]:
     for k in keys:
         if a.get(k) is None:               # runs from before the option existed, or its default
             continue
-        v = a[k]
+        v, flag = a[k], FLAG_NAMES.get(k, k.replace('_', '-'))
         if isinstance(v, bool):
-            out.append(f'--{"" if v else "no-"}{k.replace("_", "-")}')
+            out.append(f'--{"" if v else "no-"}{flag}')
             continue
-        out += [f'--{k.replace("_", "-")}', *(map(str, v) if isinstance(v, list) else [str(v)])]
+        out += [f'--{flag}', *(map(str, v) if isinstance(v, list) else [str(v)])]
     return out
 
 

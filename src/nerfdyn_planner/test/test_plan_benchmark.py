@@ -57,3 +57,6 @@ def test_planner_options_reach_their_configs():
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
     assert (rrt.contact_tolerance, rrt.shortcut, rrt.pusher_weight) == (0.01, False, RRTConfig().pusher_weight)
+    # the command line a merged table prints for a run parses back to the same options
+    again = plan_benchmark.build_parser().parse_args(plan_benchmark._argv_of(vars(args)))
+    assert vars(again) == vars(args)
