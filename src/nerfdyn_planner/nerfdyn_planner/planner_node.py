@@ -82,7 +82,7 @@ from nerfdyn_planner.planner_logic import (
     task_problems,
 )
 from nerfdyn_planner.rrt import RRTConfig
-from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession
+from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession, check_margins
 from nerfdyn_planner.tasks import TaskError, load_task
 
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -215,6 +215,10 @@ class PlannerNode(Node):
             self.settings = settings_from_parameters(p)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
+        try:                                # before the checkpoints load: a bad parameter fails at once
+            check_margins(float(p['goal_margin']), float(p['hold_margin']))
+        except ValueError as exc:
+            raise StartupError(f'parameters goal_margin, hold_margin: {exc}') from None
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic = p['labels_topic']
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
@@ -247,12 +251,9 @@ class PlannerNode(Node):
                                f'autoencoder {self.checkpoint_path} {world_model.cfg.latent_dim}-d')
         self.model = InterruptibleModel(world_model)
         s = self.settings
-        try:
-            self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
-                                           goal_margin=float(p['goal_margin']), hold_margin=float(p['hold_margin']),
-                                           place_pusher=bool(p['place_pusher']))
-        except ValueError as exc:
-            raise StartupError(f'parameters goal_margin, hold_margin: {exc}') from None
+        self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
+                                       goal_margin=float(p['goal_margin']), hold_margin=float(p['hold_margin']),
+                                       place_pusher=bool(p['place_pusher']))
         self.loop = PlannerLoop(self.session, s.loop, enabled=p['autostart'], now_s=self._now_s, model=self.model,
                                 warn=self.get_logger().warn,
                                 reason=f'waiting for the calibration file {self.calibration_path}')

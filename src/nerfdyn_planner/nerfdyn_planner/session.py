@@ -59,6 +59,12 @@ GOAL_MARGIN = 0.02        # m: goal regions are planned for shrunk by this (see 
 HOLD_MARGIN = 0.005       # m: an object this far inside its region counts as placed (see PlanningSession)
 
 
+def check_margins(goal_margin: float, hold_margin: float) -> None:
+    """ValueError unless 0 <= hold_margin <= goal_margin (m): a held object's region is never the smaller."""
+    if not 0.0 <= hold_margin <= goal_margin:
+        raise ValueError(f'hold_margin must be in [0, goal_margin = {goal_margin}] m, got {hold_margin}')
+
+
 class PlanningSession:
     """Model + task + MPC + safety envelope; no ROS, no simulator."""
 
@@ -85,8 +91,7 @@ class PlanningSession:
         # An object the model already has hold_margin inside its region counts as placed (its region is
         # shrunk by hold_margin only) while it stays there and another object is still out: the planner
         # does not leave a box half-way to push one that is in already a little deeper; that comes last
-        if not 0.0 <= hold_margin <= goal_margin:
-            raise ValueError(f'hold_margin must be in [0, goal_margin = {goal_margin}] m, got {hold_margin}')
+        check_margins(goal_margin, hold_margin)
         self.planning_task = shrink_goals(task, goal_margin)
         self._held_goals = shrink_goals(task, hold_margin).goals if hold_margin < goal_margin else None
         self.label_names = tuple(label_names)
