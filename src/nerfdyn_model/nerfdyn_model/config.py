@@ -44,7 +44,7 @@ class AutoencoderConfig:
     mask_dilation: int = 2                             # pixels added around the union mask
     hull_culling: bool = True
     hull_min_views: int = 2
-    bf16: bool = False                                 # AVX2-only CPUs emulate bf16: 10x slower here
+    bf16: bool = False                                 # encoder + NeRF in bf16: 1.3x faster with AMX, 5x slower on AVX2
     density_threshold: float = 2.0                     # κ: occupancy = [σ > κ]
     learning_rate: float = 5e-4
     holdout_view_probability: float = 0.5

@@ -17,6 +17,11 @@ from nerfdyn_model.config import AutoencoderConfig
 from nerfdyn_model.geometry import inverse_transform_points, project, quaternion_to_matrix, voxel_centers
 
 
+def bf16_autocast(enabled: bool, device: torch.device | str):
+    """bf16 autocast on ``device``'s type when ``enabled`` (fast with AMX; AVX2-only CPUs emulate it)."""
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=enabled)
+
+
 def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
@@ -31,7 +36,7 @@ class ViewSamples:
     """What the views see at N points.
 
     Attributes:
-        features: (V, N, n_o) E(I^i, K^i(x)).
+        features: (V, N, n_o) E(I^i, K^i(x)) where the view's label is an object, 0 elsewhere.
         labels: (V, N) long: the label image at the projection (-1 outside the image or behind).
     """
 
@@ -46,21 +51,37 @@ class FeatureEncoder(nn.Module):
         super().__init__()
         self.coord = mlp([3, cfg.coord_features], last_activation=True)
         self.head = mlp([3 + cfg.coord_features, *cfg.encoder_hidden, cfg.feature_dim])
+        self.bf16 = cfg.bf16                      # the MLPs only: projections and labels stay fp32
 
-    def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor) -> ViewSamples:
-        """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); points (N, 3)."""
+    def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor,
+                every_pair: bool = False) -> ViewSamples:
+        """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); points (N, 3).
+
+        ``every_pair`` evaluates E at every (view, point), also where no object is seen (the plain
+        path the tests compare the fast one with; features there are E's values instead of 0)."""
         V, _, H, W = images.shape
         uv, depth = project(points, projections)                                    # (V, N, 2), (V, N)
         norm = torch.stack([(uv[..., 0] + 0.5) / W * 2 - 1, (uv[..., 1] + 0.5) / H * 2 - 1], dim=-1)
         rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
                             align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
         coords = torch.cat([norm, depth.unsqueeze(-1)], dim=-1)
-        feats = self.head(torch.cat([rgb, self.coord(coords)], dim=-1))
         col, row = uv[..., 0].round().long(), uv[..., 1].round().long()
         inside = (depth > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
         flat = (row.clamp(0, H - 1) * W + col.clamp(0, W - 1))
         lab = torch.gather(labels.reshape(V, -1), 1, flat)
-        return ViewSamples(feats, torch.where(inside, lab, torch.full_like(lab, -1)))
+        lab = torch.where(inside, lab, torch.full_like(lab, -1))
+        # y_j only averages E where a view's label is an object (label > 0), so E runs on those pairs
+        # alone (~20 % of them): the same y_j, forward and backward, at a fifth of the cost
+        if every_pair:
+            return ViewSamples(self._features(rgb, coords), lab)
+        seen = (lab > 0).nonzero(as_tuple=True)
+        feats = self._features(rgb[seen], coords[seen])
+        return ViewSamples(feats.new_zeros(V, points.shape[0], feats.shape[-1]).index_put(seen, feats), lab)
+
+    def _features(self, rgb: Tensor, coords: Tensor) -> Tensor:
+        """(..., 3) colors and (..., 3) (u, v, d) → (..., n_o) fp32."""
+        with bf16_autocast(self.bf16, rgb.device):
+            return self.head(torch.cat([rgb, self.coord(coords)], dim=-1)).float()
 
 
 def object_features(samples: ViewSamples, object_labels: Tensor) -> tuple[Tensor, Tensor]:
@@ -92,13 +113,15 @@ class VolumeEncoder(nn.Module):
             size = [(s + 2 - 3) // stride + 1 for s in size]
         self.convs = nn.Sequential(*convs)
         self.dense = mlp([in_ch * size[0] * size[1] * size[2], *cfg.phi_dense, cfg.latent_dim])
+        self.bf16 = cfg.bf16
 
     def forward(self, volume: Tensor) -> Tensor:
         """volume (m, C, D, H, W) → (m, k)."""
         # channels-last convolutions: 1.5x faster on this CPU, forward and backward (same values, the
         # flatten reads them in the logical C, D, H, W order)
         volume = volume.contiguous(memory_format=torch.channels_last_3d)
-        return self.dense(self.convs(volume).flatten(1))
+        with bf16_autocast(self.bf16, volume.device):
+            return self.dense(self.convs(volume).flatten(1)).float()
 
 
 @dataclass
@@ -143,8 +166,7 @@ class ObjectEncoder(nn.Module):
                     q: Tensor) -> ObjectState:
         """T(q)[z_j] = Φ(y_j(R(q)^T(X_h - s(q)))) for the objects of ``state`` (paper Eq. 9)."""
         pts = inverse_transform_points(self.grid_points.reshape(-1, 3), q)
-        samples = self.E(images, labels, projections, pts)
-        z = self._latents(samples, state.labels)
+        z = self._latents(self.E(images, labels, projections, pts), state.labels)
         R = quaternion_to_matrix(q[3:7])
         corners = _box_corners(state.boxes) @ R.T + q[:3]                          # (m, 8, 3)
         boxes = torch.stack([corners.amin(dim=1), corners.amax(dim=1)], dim=1)

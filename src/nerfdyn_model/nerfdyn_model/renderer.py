@@ -8,14 +8,13 @@ numbers, used to test the fast one).
 
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from nerfdyn_model.config import AutoencoderConfig
-from nerfdyn_model.encoder import ObjectState
+from nerfdyn_model.encoder import ObjectState, bf16_autocast
 from nerfdyn_model.field import ConditionalNeRF
 from nerfdyn_model.geometry import ray_box_bounds
 
@@ -56,8 +55,7 @@ def object_densities(nerf: ConditionalNeRF, cfg: AutoencoderConfig, state: Objec
         inside = torch.ones(m, P, dtype=torch.bool, device=points.device)
     local = points.unsqueeze(0) - state.centers.unsqueeze(1) if cfg.nerf_input == 'object_relative' \
         else points.unsqueeze(0).expand(m, -1, -1)
-    autocast = torch.autocast('cpu', dtype=torch.bfloat16) if cfg.bf16 and points.device.type == 'cpu' else \
-        torch.autocast('cuda', dtype=torch.bfloat16) if cfg.bf16 else nullcontext()
+    autocast = bf16_autocast(cfg.bf16, points.device)
     if dense or not cfg.hull_culling:
         with autocast:
             s, c = nerf(local.reshape(-1, 3), state.latents.unsqueeze(1).expand(-1, P, -1).reshape(m * P, -1))

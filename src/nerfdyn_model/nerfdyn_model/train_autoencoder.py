@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -81,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--checkpoint-every', type=int, default=500)
     p.add_argument('--preview-every', type=int, default=2000)
     p.add_argument('--resume', action='store_true', help='continue from --out/checkpoint.pt and train_state.pt')
+    p.add_argument('--init', metavar='CHECKPOINT',
+                   help="start from this checkpoint's weights and config (--set may change fields that keep "
+                        'the shapes, e.g. bf16=true) with a fresh optimizer; --steps counts the new steps')
+    p.add_argument('--final-lr-fraction', type=float, default=1.0,
+                   help='cosine learning-rate decay over --steps down to this fraction (default 1: constant)')
     p.add_argument('--object-table', help='object table YAML for the color masks (default: the sim palette)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
@@ -114,9 +120,17 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     main_process = rank == 0
     try:
-        cfg = named_config(args.config, **parse_overrides(args.set))
+        if args.resume and args.init:
+            raise ValueError('--resume continues --out; --init starts a new run from a checkpoint: pick one')
+        if not 0.0 < args.final_lr_fraction <= 1.0:
+            raise ValueError(f'--final-lr-fraction must be in (0, 1], got {args.final_lr_fraction}')
+        overrides = parse_overrides(args.set)
+        cfg = named_config(args.config, **overrides)
         if args.resume:
             model, extra = load_checkpoint(out / 'checkpoint.pt')
+            cfg = model.cfg
+        elif args.init:
+            model, extra = initialised_model(args.init, overrides)
             cfg = model.cfg
         else:
             model, extra = CompositionalAutoencoder(cfg), {}
@@ -130,6 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     train = [frames[i] for i in order[args.holdout_frames:]] or frames
     model.to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    floor = args.final_lr_fraction
+
+    def learning_rate(at_step: int) -> float:
+        progress = min(at_step / max(args.steps, 1), 1.0)
+        return cfg.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
     step, history = 0, []
     if args.resume and (out / 'train_state.pt').is_file():
         state = torch.load(out / 'train_state.pt', map_location=device, weights_only=True)
@@ -146,14 +165,19 @@ def main(argv: list[str] | None = None) -> int:
               f'{sum(p.numel() for p in model.parameters()):,} parameters, {world} process(es) on {device}, '
               f'{torch.get_num_threads()} threads', flush=True)
     t_start, start_step = time.monotonic(), step
-    spent_before = float(extra.get('train_seconds', 0.0))
+    # --init: the new run's clock and step count start at 0; where its weights came from is recorded
+    spent_before = 0.0 if args.init else float(extra.get('train_seconds', 0.0))
+    init_extra = {k: v for k, v in extra.items() if k.startswith('init')}
+    if args.init:
+        init_extra = {'init': str(args.init), 'init_step': int(extra.get('step', 0)),
+                      'init_train_seconds': float(extra.get('train_seconds', 0.0))}
     bar = tqdm(total=args.steps, initial=step, disable=not main_process or args.quiet, unit='step')
     window: list[float] = []
 
     def save(final: bool = False) -> None:
         seconds = spent_before + time.monotonic() - t_start
-        save_checkpoint(out / 'checkpoint.pt', model, {'step': step, 'train_seconds': seconds, 'seed': args.seed,
-                                                       'command': ' '.join(sys.argv)})
+        save_checkpoint(out / 'checkpoint.pt', model, {**init_extra, 'step': step, 'train_seconds': seconds,
+                                                       'seed': args.seed, 'command': ' '.join(sys.argv)})
         torch.save({'optimizer': optimizer.state_dict(), 'step': step}, out / 'train_state.pt')
         held_mse = evaluate_held(model, held[:8], device, cfg) if held else float('nan')
         metrics = {'config': cfg.to_dict(), 'step': step, 'train_seconds': seconds,
@@ -171,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         if stop:
             break
         model.train()
+        for group in optimizer.param_groups:
+            group['lr'] = learning_rate(step)
         sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
         while len(sample.pixels) == 0:   # no object pixel in the chosen views: the loss would be NaN
             sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
@@ -185,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
             mse = float(np.mean(window))
             window.clear()
             history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start, 'loss': mse,
-                            'psnr': psnr(mse)})
+                            'psnr': psnr(mse), 'lr': optimizer.param_groups[0]['lr']})
             bar.set_postfix(loss=f'{mse:.4f}', psnr=f'{psnr(mse):.1f}dB')
         if main_process and step % args.checkpoint_every == 0:
             save()
@@ -200,6 +226,20 @@ def main(argv: list[str] | None = None) -> int:
     if distributed:
         dist.destroy_process_group()
     return 0
+
+
+def initialised_model(path: str, overrides: dict) -> tuple[CompositionalAutoencoder, dict]:
+    """The checkpoint's model with ``overrides`` applied to its config (the weights must still fit)."""
+    model, extra = load_checkpoint(path)
+    if overrides:
+        cfg = replace(model.cfg, **overrides)
+        changed = CompositionalAutoencoder(cfg)
+        try:
+            changed.load_state_dict(model.state_dict())
+        except RuntimeError as exc:
+            raise ValueError(f'--set {overrides} changes the shapes of the weights in {path}: {exc}') from exc
+        model = changed
+    return model, extra
 
 
 @torch.no_grad()

@@ -23,7 +23,7 @@ from torch import Tensor
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
 from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint, load_checkpoint, load_dynamics
 from nerfdyn_model.dynamics import GraphState, PropagationNetwork, adjacency_from_occupancy
-from nerfdyn_model.encoder import ObjectState
+from nerfdyn_model.encoder import ObjectState, bf16_autocast
 
 
 @dataclass
@@ -342,4 +342,4 @@ class WorldModel:
 
     def _autocast(self):
         """bf16 autocast for the GNN and the occupancy decoding when ``bf16`` (slower on AVX2-only CPUs)."""
-        return torch.autocast(torch.device(self.device).type, dtype=torch.bfloat16, enabled=self.bf16)
+        return bf16_autocast(self.bf16, self.device)

@@ -129,6 +129,52 @@ def test_fast_path_equals_plain_path(frames, make_config, make_sample, nerf_inpu
     assert any(g.abs().sum() > 0 for g in g_fast.values())
 
 
+def test_encoder_features_only_where_objects_are_seen(frames, make_config, make_sample):
+    """E runs only on the (view, point) pairs whose label is an object: y_j, the latents and every
+    gradient equal those of E evaluated at every pair (whose extra values the masks zero out)."""
+    from nerfdyn_model.encoder import object_features
+
+    cfg = make_config()
+    torch.manual_seed(0)
+    model = CompositionalAutoencoder(cfg)
+    enc, sample = model.encoder, make_sample(frames[1], cfg, seed=2)
+    points = enc.grid_points.reshape(-1, 3)
+    results = []
+    for every_pair in (False, True):
+        model.zero_grad(set_to_none=True)
+        samples = enc.E(sample.images, sample.labels, sample.projections, points, every_pair=every_pair)
+        y, _ = object_features(samples, sample.object_labels)
+        z = enc.Phi(enc.volumes(samples, sample.object_labels))
+        (z ** 2).sum().backward()
+        results.append((samples, y.detach(), z.detach(), {n: p.grad.clone() for n, p in enc.E.named_parameters()}))
+    (fast, y_fast, z_fast, g_fast), (plain, y_plain, z_plain, g_plain) = results
+    seen = plain.labels > 0
+    assert 0 < int(seen.sum()) < seen.numel(), 'the test needs pairs with and without an object'
+    assert (fast.features[~seen] == 0).all() and (plain.features[~seen] != 0).any()
+    torch.testing.assert_close(fast.features[seen], plain.features[seen], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(y_fast, y_plain, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(z_fast, z_plain, rtol=1e-5, atol=1e-6)
+    for name in g_plain:
+        torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_bf16_gives_the_fp32_loss_and_keeps_the_geometry(frames, make_config, make_sample):
+    """bf16 autocast covers the MLPs and convolutions only: the hull boxes (from projections and labels)
+    are bit-identical, the loss and latents agree to bf16 precision."""
+    torch.manual_seed(0)
+    fp32 = CompositionalAutoencoder(make_config(bf16=False)).eval()
+    bf16 = CompositionalAutoencoder(make_config(bf16=True)).eval()
+    bf16.load_state_dict(fp32.state_dict())
+    sample = make_sample(frames[0], fp32.cfg, seed=1)
+    with torch.no_grad():
+        a, b = _encode(fp32, sample), _encode(bf16, sample)
+        loss_a, _ = fp32(sample)
+        loss_b, _ = bf16(sample)
+    assert torch.equal(a.boxes, b.boxes) and b.latents.dtype == torch.float32
+    torch.testing.assert_close(b.latents, a.latents, rtol=0.05, atol=0.02 * float(a.latents.abs().max()))
+    assert abs(float(loss_b) - float(loss_a)) < 0.02 * float(loss_a)
+
+
 def test_without_culling_the_boxes_do_not_matter(frames, make_config, make_sample):
     """``hull_culling=False`` (the paper): densities are the NeRF's everywhere, dense or not."""
     cfg = make_config(hull_culling=False)

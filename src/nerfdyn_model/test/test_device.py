@@ -41,7 +41,12 @@ def test_meta_device_catches_mixed_devices():
     assert torch.where(a > 0, a, torch.tensor(1.0)).device == META
 
 
-def test_feature_encoder_and_latents(meta_model):
+def test_feature_encoder_and_latents(meta_model, monkeypatch):
+    # E runs only where a view sees an object, found with nonzero(): meta tensors have no values, so
+    # let the meta nonzero() assume every element is non-zero
+    import torch.fx.experimental._config as fx_config
+
+    monkeypatch.setattr(fx_config, 'meta_nonzero_assume_all_nonzero', True)
     enc = meta_model.encoder
     images = torch.zeros(4, 3, 32, 32, device=META)
     labels = torch.zeros(4, 32, 32, dtype=torch.long, device=META)

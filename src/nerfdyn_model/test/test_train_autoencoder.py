@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -94,3 +95,38 @@ def test_bad_override_fails_cleanly(bag_root, tmp_path, capsys):
     assert main(['--data', str(bag_root), '--out', str(tmp_path / 'x'), '--set', 'warp_drive=1']) == 2
     assert 'warp_drive' in capsys.readouterr().err
 
+
+
+def test_init_starts_a_new_run_from_a_checkpoint(bag_root, tmp_path, tiny_cfg):
+    """--init: the checkpoint's weights and config (--set may flip bf16), a fresh Adam, steps from 0, the
+    source recorded; the cosine schedule ends at --final-lr-fraction of the config's rate."""
+    first = tmp_path / 'first'
+    assert main(_args(bag_root, first, 3)) == 0
+    source, _ = load_checkpoint(first / 'checkpoint.pt')
+    out = tmp_path / 'second'
+    args = _args(bag_root, out, 4, '--init', str(first / 'checkpoint.pt'), '--final-lr-fraction', '0.1')
+    args = args[:args.index('--set')] + ['--set', 'bf16=true']
+    assert main(args) == 0
+    model, extra = load_checkpoint(out / 'checkpoint.pt')
+    assert model.cfg.bf16 and model.cfg == type(tiny_cfg)(**{**tiny_cfg.to_dict(), 'bf16': True})
+    assert extra['step'] == 4 and extra['init'] == str(first / 'checkpoint.pt') and extra['init_step'] == 3
+    state = torch.load(out / 'train_state.pt', weights_only=True)
+    assert {int(s['step']) for s in state['optimizer']['state'].values()} == {4}, 'a fresh optimizer'
+    assert not torch.equal(source.state_dict()['nerf.color.weight'], model.state_dict()['nerf.color.weight'])
+    history = json.loads((out / 'metrics.json').read_text())['history']
+    lr0 = tiny_cfg.learning_rate
+    # the rate of the step that ended at 2 (index 1 of 4) and 4 (index 3): cosine from lr0 to 0.1 lr0
+    expected = [lr0 * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * i / 4))) for i in (1, 3)]
+    assert [h['lr'] for h in history] == pytest.approx(expected)
+
+
+def test_init_rejects_shape_changes_and_resume(bag_root, tmp_path, capsys):
+    first = tmp_path / 'first'
+    assert main(_args(bag_root, first, 1)) == 0
+    args = _args(bag_root, tmp_path / 'x', 1, '--init', str(first / 'checkpoint.pt'))
+    assert main(args[:args.index('--set')] + ['--set', 'latent_dim=5']) == 2
+    assert 'changes the shapes' in capsys.readouterr().err
+    assert main(_args(bag_root, tmp_path / 'y', 1, '--init', str(first / 'checkpoint.pt'), '--resume')) == 2
+    assert 'pick one' in capsys.readouterr().err
+    assert main(_args(bag_root, tmp_path / 'z', 1, '--final-lr-fraction', '0')) == 2
+    assert 'final-lr-fraction' in capsys.readouterr().err
