@@ -86,8 +86,11 @@ def _config_diff(cfg, expect) -> dict:
 
 
 def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = None,
-                    map_location='cpu') -> tuple[CompositionalAutoencoder, dict]:
+                    map_location='cpu', **overrides) -> tuple[CompositionalAutoencoder, dict]:
     """Load an autoencoder checkpoint (``torch.load(weights_only=True)``: no arbitrary code).
+
+    ``overrides`` change config fields that keep the weights' shapes, e.g. ``bf16=False`` (the
+    precision a checkpoint was trained in is not the one every CPU should run it in).
 
     Raises:
         CheckpointError naming the file and the mismatch: not a nerfdyn checkpoint, unknown config
@@ -96,7 +99,7 @@ def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = 
     path = Path(path)
     payload = _read_payload(path, FORMAT)
     try:
-        cfg = AutoencoderConfig.from_dict(payload['config'])
+        cfg = AutoencoderConfig.from_dict({**payload['config'], **overrides})
     except (ValueError, TypeError) as exc:
         raise CheckpointError(f'{path}: bad config: {exc}') from None
     if expect is not None and cfg != expect:

@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         ckpt = Path(args.checkpoint) if args.checkpoint else default_checkpoint()
-        model, extra = load_checkpoint(ckpt, map_location=args.device)
+        model, extra = load_checkpoint(ckpt, map_location=args.device, bf16=False)   # evaluated in fp32
         bags = find_bags(args.data)
     except (CheckpointError, FileNotFoundError) as exc:
         print(f'evaluate: {exc}', file=sys.stderr)

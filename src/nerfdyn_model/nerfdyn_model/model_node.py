@@ -183,7 +183,7 @@ class ModelNode(Node):
             raise StartupError(str(exc)) from exc
         try:
             self.checkpoint_path = Path(p['checkpoint_path']) if p['checkpoint_path'] else default_checkpoint()
-            autoencoder, _ = load_checkpoint(self.checkpoint_path)
+            autoencoder, _ = load_checkpoint(self.checkpoint_path, bf16=False)   # fp32 whatever it trained in
         except CheckpointError as exc:
             raise StartupError(f'checkpoint: {exc}') from exc
         self.model = WorldModel(autoencoder, device=device)

@@ -130,13 +130,13 @@ def main(argv: list[str] | None = None) -> int:
             model, extra = load_checkpoint(out / 'checkpoint.pt')
             cfg = model.cfg
         elif args.init:
-            model, extra = initialised_model(args.init, overrides)
+            model, extra = load_checkpoint(args.init, **overrides)
             cfg = model.cfg
         else:
             model, extra = CompositionalAutoencoder(cfg), {}
         frames = load_scene_frames(find_bags(args.data), cfg, args.every, args.object_table,
                                    progress=main_process and not args.quiet)
-    except (OSError, ValueError, RuntimeError) as exc:
+    except (OSError, ValueError, RuntimeError) as exc:   # CheckpointError is a RuntimeError
         print(f'train_autoencoder: {exc}', file=sys.stderr)
         return 2
     order = np.random.default_rng(args.seed).permutation(len(frames))
@@ -226,20 +226,6 @@ def main(argv: list[str] | None = None) -> int:
     if distributed:
         dist.destroy_process_group()
     return 0
-
-
-def initialised_model(path: str, overrides: dict) -> tuple[CompositionalAutoencoder, dict]:
-    """The checkpoint's model with ``overrides`` applied to its config (the weights must still fit)."""
-    model, extra = load_checkpoint(path)
-    if overrides:
-        cfg = replace(model.cfg, **overrides)
-        changed = CompositionalAutoencoder(cfg)
-        try:
-            changed.load_state_dict(model.state_dict())
-        except RuntimeError as exc:
-            raise ValueError(f'--set {overrides} changes the shapes of the weights in {path}: {exc}') from exc
-        model = changed
-    return model, extra
 
 
 @torch.no_grad()

@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     init = None
     try:
         ckpt = Path(args.autoencoder) if args.autoencoder else default_checkpoint()
-        ae, _ = load_checkpoint(ckpt)
+        ae, _ = load_checkpoint(ckpt, bf16=False)   # the latents in fp32, as the planner encodes
         bags = find_bags(args.data)
         if args.init:
             init, init_extra = load_dynamics(args.init)

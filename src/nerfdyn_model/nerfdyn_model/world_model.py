@@ -100,7 +100,7 @@ class WorldModel:
     def load(autoencoder: str | Path | None = None, dynamics: str | Path | None = None, variant: str = 'full',
              device: str = 'cpu', **dynamics_overrides) -> WorldModel:
         """The shipped checkpoints by default; ``variant`` picks the shipped dynamics ('full' or 'dense')."""
-        ae, _ = load_checkpoint(autoencoder or default_checkpoint())
+        ae, _ = load_checkpoint(autoencoder or default_checkpoint(), bf16=False)   # fp32 on any CPU
         net, _ = load_dynamics(dynamics or default_dynamics_checkpoint(variant), **dynamics_overrides)
         return WorldModel(ae, net, device=device)
 

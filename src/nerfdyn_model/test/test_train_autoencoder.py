@@ -125,7 +125,7 @@ def test_init_rejects_shape_changes_and_resume(bag_root, tmp_path, capsys):
     assert main(_args(bag_root, first, 1)) == 0
     args = _args(bag_root, tmp_path / 'x', 1, '--init', str(first / 'checkpoint.pt'))
     assert main(args[:args.index('--set')] + ['--set', 'latent_dim=5']) == 2
-    assert 'changes the shapes' in capsys.readouterr().err
+    assert 'shape' in capsys.readouterr().err
     assert main(_args(bag_root, tmp_path / 'y', 1, '--init', str(first / 'checkpoint.pt'), '--resume')) == 2
     assert 'pick one' in capsys.readouterr().err
     assert main(_args(bag_root, tmp_path / 'z', 1, '--final-lr-fraction', '0')) == 2
