@@ -7,6 +7,7 @@ features — the paper's formula, computed once instead of once per object.
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
@@ -19,7 +20,7 @@ from nerfdyn_model.geometry import inverse_transform_points, project, quaternion
 
 def bf16_autocast(enabled: bool, device: torch.device | str):
     """bf16 autocast on ``device``'s type when ``enabled`` (fast with AMX; AVX2-only CPUs emulate it)."""
-    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=enabled)
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16) if enabled else nullcontext()
 
 
 def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
