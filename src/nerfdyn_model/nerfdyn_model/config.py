@@ -12,6 +12,9 @@ class AutoencoderConfig:
     The workspace box X and its voxel grid X_h (``grid`` = (D, H, W) voxels along z, y, x) are the
     same for every object. ``nerf_input='object_relative'`` feeds the NeRF x minus the object's
     visual-hull center (a departure from the paper, DESIGN.md §8); ``'absolute'`` is the paper's.
+    ``phi_input='object_centered'`` gives Φ y_j on X_h translated so that the object's visual-hull
+    center sits at the workspace center (the paper: X_h itself, ``'workspace'``), so Φ's dense layers
+    see every object in the same place and translations leave z unchanged.
     ``mask_channel`` adds the fraction of views whose mask contains a voxel as one more Φ input channel.
     ``hull_culling`` multiplies each object's density by the indicator of its visual-hull box (the
     renderer then only evaluates the NeRF inside it).
@@ -32,6 +35,7 @@ class AutoencoderConfig:
     phi_dense: tuple[int, ...] = (300, 300, 300)
     latent_dim: int = 64                               # k
     mask_channel: bool = True
+    phi_input: str = 'workspace'                       # or 'object_centered' (X_h around the object)
     # NeRF f
     nerf_lift: int = 64
     nerf_hidden: tuple[int, ...] = (256, 256, 256)
@@ -52,6 +56,8 @@ class AutoencoderConfig:
     def __post_init__(self) -> None:
         if self.nerf_input not in ('absolute', 'object_relative'):
             raise ValueError(f"nerf_input must be 'absolute' or 'object_relative', got {self.nerf_input!r}")
+        if self.phi_input not in ('workspace', 'object_centered'):
+            raise ValueError(f"phi_input must be 'workspace' or 'object_centered', got {self.phi_input!r}")
         if len(self.grid) != 3 or min(self.grid) < 4:
             raise ValueError(f'grid must be 3 sizes >= 4, got {self.grid}')
         if len(self.phi_channels) != len(self.phi_strides):

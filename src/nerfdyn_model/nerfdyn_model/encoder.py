@@ -163,15 +163,38 @@ class ObjectEncoder(nn.Module):
         """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); object_labels (m,)."""
         return self.encode_with_volumes(images, labels, projections, object_labels)[0]
 
+    def phi_points(self, centers: Tensor) -> Tensor:
+        """(m, N, 3) where Φ reads y_j: X_h, or X_h moved onto each object's center (``object_centered``)."""
+        pts = self.grid_points.reshape(-1, 3)
+        if self.cfg.phi_input == 'workspace':
+            return pts.unsqueeze(0).expand(len(centers), -1, -1)
+        middle = (torch.tensor(self.cfg.workspace_min, device=pts.device) +
+                  torch.tensor(self.cfg.workspace_max, device=pts.device)) / 2
+        return pts.unsqueeze(0) + (centers - middle).unsqueeze(1)
+
+    def centered_volumes(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor,
+                         points: Tensor) -> Tensor:
+        """(m, C, D, H, W) Φ's input for object j read at its own points (m, N, 3) (one E call for all)."""
+        m, N = points.shape[:2]
+        samples = self.E(images, labels, projections, points.reshape(-1, 3))
+        per_object = [ViewSamples(samples.features[:, j * N:(j + 1) * N], samples.labels[:, j * N:(j + 1) * N])
+                      for j in range(m)]
+        return torch.cat([self.volumes(s, object_labels[j:j + 1]) for j, s in enumerate(per_object)])
+
     def transformed(self, images: Tensor, labels: Tensor, projections: Tensor, state: ObjectState,
                     q: Tensor) -> ObjectState:
         """T(q)[z_j] = Φ(y_j(R(q)^T(X_h - s(q)))) for the objects of ``state`` (paper Eq. 9)."""
-        pts = inverse_transform_points(self.grid_points.reshape(-1, 3), q)
-        z = self._latents(self.E(images, labels, projections, pts), state.labels)
         R = quaternion_to_matrix(q[3:7])
+        centers = state.centers @ R.T + q[:3]
+        if self.cfg.phi_input == 'workspace':
+            pts = inverse_transform_points(self.grid_points.reshape(-1, 3), q)
+            z = self._latents(self.E(images, labels, projections, pts), state.labels)
+        else:   # the grid around the moved center, read where it was before the move
+            pts = inverse_transform_points(self.phi_points(centers).reshape(-1, 3), q).reshape(len(centers), -1, 3)
+            z = self.Phi(self.centered_volumes(images, labels, projections, state.labels, pts))
         corners = _box_corners(state.boxes) @ R.T + q[:3]                          # (m, 8, 3)
         boxes = torch.stack([corners.amin(dim=1), corners.amax(dim=1)], dim=1)
-        return ObjectState(z, state.centers @ R.T + q[:3], boxes, state.labels)
+        return ObjectState(z, centers, boxes, state.labels)
 
     def _latents(self, samples: ViewSamples, object_labels: Tensor) -> Tensor:
         return self.Phi(self.volumes(samples, object_labels))
@@ -189,9 +212,13 @@ class ObjectEncoder(nn.Module):
                             object_labels: Tensor) -> tuple[ObjectState, Tensor]:
         """Like ``forward``, also returning Φ's input volumes (m, C, D, H, W) (kept to warp for T(q))."""
         samples = self.E(images, labels, projections, self.grid_points.reshape(-1, 3))
-        vol = self.volumes(samples, object_labels)
         boxes = self.hull_boxes(samples.labels, object_labels)
-        return ObjectState(self.Phi(vol), boxes.mean(dim=1), boxes, object_labels), vol
+        centers = boxes.mean(dim=1)
+        if self.cfg.phi_input == 'workspace':
+            vol = self.volumes(samples, object_labels)
+        else:
+            vol = self.centered_volumes(images, labels, projections, object_labels, self.phi_points(centers))
+        return ObjectState(self.Phi(vol), centers, boxes, object_labels), vol
 
     def warped_volumes(self, volumes: Tensor, translations: Tensor) -> Tensor:
         """The volumes of objects moved by ``translations`` (n, 3) m: vol'(x) = vol(x - s), trilinear.
@@ -200,6 +227,8 @@ class ObjectEncoder(nn.Module):
         T(q) up to interpolation, at the cost of one grid_sample (volumes (n, C, D, H, W)). Planar
         translations (the pusher's actions) leave z on the voxel centers, so a 2-D bilinear grid_sample
         over the (C·D) planes gives the same values as the trilinear one, ~3x faster."""
+        if self.cfg.phi_input == 'object_centered':
+            return volumes        # the grid moves with the object: a translation leaves its volume as it was
         lo = torch.tensor(self.cfg.workspace_min, device=volumes.device)
         hi = torch.tensor(self.cfg.workspace_max, device=volumes.device)
         if bool((translations[:, 2] == 0).all()):

@@ -88,9 +88,10 @@ def test_hull_culling_zeroes_density_outside_the_boxes(model, frames, tiny_cfg, 
 
 
 # ---------------------------------------------------------------------- gradients
-@pytest.mark.parametrize('nerf_input', ['object_relative', 'absolute'])
-def test_gradients_reach_the_encoder(frames, make_config, make_sample, nerf_input):
-    cfg = make_config(nerf_input=nerf_input, mask_channel=nerf_input == 'object_relative')
+@pytest.mark.parametrize('nerf_input, phi_input', [('object_relative', 'workspace'), ('absolute', 'workspace'),
+                                                   ('object_relative', 'object_centered')])
+def test_gradients_reach_the_encoder(frames, make_config, make_sample, nerf_input, phi_input):
+    cfg = make_config(nerf_input=nerf_input, mask_channel=nerf_input == 'object_relative', phi_input=phi_input)
     torch.manual_seed(0)
     model = CompositionalAutoencoder(cfg).train()
     loss, _ = model(make_sample(frames[0], cfg))

@@ -189,3 +189,50 @@ def test_shipped_model_shift_by_4cm_moves_the_occupancy(tmp_path):
     print(detail)
     assert iou >= 0.8, detail
     assert iou > iou_unmoved, detail
+
+
+# ---------------------------------------------------------------------- Φ on a grid around the object
+@pytest.fixture
+def centered_scene(frames, make_config, make_sample):
+    cfg = make_config(phi_input='object_centered')
+    torch.manual_seed(0)
+    model = CompositionalAutoencoder(cfg).eval()
+    s = make_sample(frames[0], cfg)
+    with torch.no_grad():
+        state = model.encode(s.images, s.labels, s.projections, s.object_labels)
+    return model.encoder, s.images, s.labels, s.projections, state
+
+
+@torch.no_grad()
+def test_object_centered_reads_y_j_around_the_hull_center(centered_scene):
+    """Φ's input for object j is y_j on X_h moved so that the workspace center lands on the object's
+    visual-hull center: the same values the plain y_j gives at those points."""
+    enc, images, labels, proj, state = centered_scene
+    _, vol = enc.encode_with_volumes(images, labels, proj, state.labels)
+    pts = enc.phi_points(state.centers)                                               # (m, N, 3)
+    middle = (torch.tensor(enc.cfg.workspace_min) + torch.tensor(enc.cfg.workspace_max)) / 2
+    torch.testing.assert_close(pts.mean(dim=1), state.centers - middle + enc.grid_points.reshape(-1, 3).mean(0))
+    for j in range(len(state.labels)):
+        y, fraction = _volumes(enc, images, labels, proj, state.labels[j:j + 1], pts[j])
+        torch.testing.assert_close(vol[j:j + 1], _phi_input(enc, y, fraction), atol=1e-6, rtol=1e-5)
+    assert (vol.abs().sum(dim=(1, 2, 3, 4)) > 0).all(), 'every object seen on its own grid'
+
+
+@torch.no_grad()
+def test_object_centered_latents_ignore_translations_and_follow_rotations(centered_scene):
+    """With the grid moving with the object, T(q) for a translation keeps z exactly (and the stored
+    volume needs no warp); a rotation still changes it."""
+    enc, images, labels, proj, state = centered_scene
+    q = torch.tensor([0.031, -0.017, 0.0, 0.0, 0.0, 0.0, 1.0])
+    moved = enc.transformed(images, labels, proj, state, q)
+    torch.testing.assert_close(moved.latents, state.latents, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(moved.centers, state.centers + q[:3])
+    _, vol = enc.encode_with_volumes(images, labels, proj, state.labels)
+    assert torch.equal(enc.warped_volumes(vol, q[:3].expand(len(vol), 3)), vol)
+    turned = enc.transformed(images, labels, proj, state, ROT90_Z)
+    assert not torch.allclose(turned.latents, state.latents, atol=1e-4)
+
+
+def test_phi_input_is_validated(make_config):
+    with pytest.raises(ValueError, match='phi_input'):
+        make_config(phi_input='centred')
