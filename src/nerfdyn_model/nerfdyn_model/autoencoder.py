@@ -97,13 +97,20 @@ class CompositionalAutoencoder(nn.Module):
         return (occ @ pts) / occ.sum(1, keepdim=True)
 
     # ----------------------------------------------------------------- train
-    def forward(self, sample: TrainingSample, dense: bool = False) -> tuple[Tensor, Tensor]:
-        """The reconstruction loss of one sample: mean squared error over its rays, and the rendered rgb."""
-        v = sample.encoder_views
-        state = self.encode(sample.images[v], sample.labels[v], sample.projections[v], sample.object_labels)
-        out = self.render_view_pixels(state, sample.projections, sample.ray_views, sample.pixels,
-                                      jitter=self.training, dense=dense)
-        return ((out.rgb - sample.target_rgb) ** 2).mean(), out.rgb
+    def forward(self, sample: TrainingSample | list[TrainingSample], dense: bool = False) -> tuple[Tensor, Tensor]:
+        """The reconstruction loss of a sample (or of several scenes' samples: one forward, so that
+        DistributedDataParallel sees one per backward): mean squared error over all their rays, and
+        the rendered rgb (R, 3) in the samples' order."""
+        samples = sample if isinstance(sample, list) else [sample]
+        rgb, target = [], []
+        for s in samples:
+            v = s.encoder_views
+            state = self.encode(s.images[v], s.labels[v], s.projections[v], s.object_labels)
+            rgb.append(self.render_view_pixels(state, s.projections, s.ray_views, s.pixels,
+                                               jitter=self.training, dense=dense).rgb)
+            target.append(s.target_rgb)
+        rgb_all = torch.cat(rgb)
+        return ((rgb_all - torch.cat(target)) ** 2).mean(), rgb_all
 
 
 def psnr(mse: float) -> float:

@@ -44,6 +44,7 @@ class AutoencoderConfig:
     # rendering and training
     samples_per_ray: int = 32
     rays_per_step: int = 1024
+    scenes_per_step: int = 1                           # frames whose rays share a step (rays split evenly)
     target_views_per_step: int = 2                     # views whose rays share one encoding
     mask_dilation: int = 2                             # pixels added around the union mask
     hull_culling: bool = True
@@ -65,6 +66,8 @@ class AutoencoderConfig:
                              'need the same length')
         if self.samples_per_ray < 2 or self.rays_per_step < 1:
             raise ValueError('samples_per_ray >= 2 and rays_per_step >= 1 required')
+        if not 1 <= self.scenes_per_step <= self.rays_per_step:
+            raise ValueError(f'scenes_per_step must be in [1, rays_per_step], got {self.scenes_per_step}')
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -25,7 +25,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
+from nerfdyn_model.autoencoder import CompositionalAutoencoder, TrainingSample, psnr
 from nerfdyn_model.checkpoint import load_checkpoint, save_checkpoint
 from nerfdyn_model.config import CONFIGS, named_config
 from nerfdyn_model.data import SceneFrame, find_bags, load_scene_frames, target_and_mask, training_sample
@@ -145,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     model.to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     floor = args.final_lr_fraction
+    scene_cfg = replace(cfg, rays_per_step=cfg.rays_per_step // cfg.scenes_per_step)
 
     def learning_rate(at_step: int) -> float:
         progress = min(at_step / max(args.steps, 1), 1.0)
@@ -197,10 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         model.train()
         for group in optimizer.param_groups:
             group['lr'] = learning_rate(step)
-        sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
-        while len(sample.pixels) == 0:   # no object pixel in the chosen views: the loss would be NaN
-            sample = training_sample(train[int(rng.integers(len(train)))], cfg, rng).to(device)
-        loss, _ = net(sample)
+        loss, _ = net([draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -226,6 +224,15 @@ def main(argv: list[str] | None = None) -> int:
     if distributed:
         dist.destroy_process_group()
     return 0
+
+
+def draw_sample(frames: list[SceneFrame], cfg, rng: np.random.Generator, device) -> TrainingSample:
+    """A training sample of a random frame (redrawn while its chosen views show no object pixel: the
+    loss would be NaN)."""
+    while True:
+        sample = training_sample(frames[int(rng.integers(len(frames)))], cfg, rng)
+        if len(sample.pixels):
+            return sample.to(device)
 
 
 @torch.no_grad()

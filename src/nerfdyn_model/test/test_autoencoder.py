@@ -176,6 +176,23 @@ def test_bf16_gives_the_fp32_loss_and_keeps_the_geometry(frames, make_config, ma
     assert abs(float(loss_b) - float(loss_a)) < 0.02 * float(loss_a)
 
 
+def test_several_scenes_per_step_average_over_all_their_rays(frames, make_config, make_sample):
+    """A list of samples is one forward: the loss is the mean over every ray of every scene."""
+    cfg = make_config(scenes_per_step=2)
+    torch.manual_seed(0)
+    model = CompositionalAutoencoder(cfg).eval()
+    a, b = make_sample(frames[0], cfg, seed=1), make_sample(frames[1], cfg, seed=2)
+    with torch.no_grad():
+        loss, rgb = model([a, b])
+        la, ra = model(a)
+        lb, rb = model(b)
+    torch.testing.assert_close(rgb, torch.cat([ra, rb]))
+    n_a, n_b = len(a.pixels), len(b.pixels)
+    torch.testing.assert_close(loss, (la * n_a + lb * n_b) / (n_a + n_b))
+    with pytest.raises(ValueError, match='scenes_per_step'):
+        make_config(scenes_per_step=0)
+
+
 def test_without_culling_the_boxes_do_not_matter(frames, make_config, make_sample):
     """``hull_culling=False`` (the paper): densities are the NeRF's everywhere, dense or not."""
     cfg = make_config(hull_culling=False)

@@ -105,10 +105,10 @@ def test_init_starts_a_new_run_from_a_checkpoint(bag_root, tmp_path, tiny_cfg):
     source, _ = load_checkpoint(first / 'checkpoint.pt')
     out = tmp_path / 'second'
     args = _args(bag_root, out, 4, '--init', str(first / 'checkpoint.pt'), '--final-lr-fraction', '0.1')
-    args = args[:args.index('--set')] + ['--set', 'bf16=true']
+    args = args[:args.index('--set')] + ['--set', 'bf16=true', 'scenes_per_step=2']   # fields that keep shapes
     assert main(args) == 0
     model, extra = load_checkpoint(out / 'checkpoint.pt')
-    assert model.cfg.bf16 and model.cfg == type(tiny_cfg)(**{**tiny_cfg.to_dict(), 'bf16': True})
+    assert model.cfg == type(tiny_cfg)(**{**tiny_cfg.to_dict(), 'bf16': True, 'scenes_per_step': 2})
     assert extra['step'] == 4 and extra['init'] == str(first / 'checkpoint.pt') and extra['init_step'] == 3
     state = torch.load(out / 'train_state.pt', weights_only=True)
     assert {int(s['step']) for s in state['optimizer']['state'].values()} == {4}, 'a fresh optimizer'
