@@ -55,11 +55,12 @@ class FeatureEncoder(nn.Module):
         self.bf16 = cfg.bf16                      # the MLPs only: projections and labels stay fp32
 
     def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor,
-                every_pair: bool = False) -> ViewSamples:
+                every_pair: bool = False, wanted: Tensor | None = None) -> ViewSamples:
         """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); points (N, 3).
 
-        ``every_pair`` evaluates E at every (view, point), also where no object is seen (the plain
-        path the tests compare the fast one with; features there are E's values instead of 0)."""
+        E is evaluated where a view sees an object there, or only the object ``wanted`` (N,) when a
+        point is read for one object alone. ``every_pair`` evaluates it at every (view, point) (the
+        plain path the tests compare the fast one with; features there are E's values instead of 0)."""
         V, _, H, W = images.shape
         uv, depth = project(points, projections)                                    # (V, N, 2), (V, N)
         norm = torch.stack([(uv[..., 0] + 0.5) / W * 2 - 1, (uv[..., 1] + 0.5) / H * 2 - 1], dim=-1)
@@ -75,7 +76,7 @@ class FeatureEncoder(nn.Module):
         # alone (~20 % of them): the same y_j, forward and backward, at a fifth of the cost
         if every_pair:
             return ViewSamples(self._features(rgb, coords), lab)
-        seen = (lab > 0).nonzero(as_tuple=True)
+        seen = ((lab > 0) if wanted is None else (lab == wanted)).nonzero(as_tuple=True)
         feats = self._features(rgb[seen], coords[seen])
         return ViewSamples(feats.new_zeros(V, points.shape[0], feats.shape[-1]).index_put(seen, feats), lab)
 
@@ -176,7 +177,7 @@ class ObjectEncoder(nn.Module):
                          points: Tensor) -> Tensor:
         """(m, C, D, H, W) Φ's input for object j read at its own points (m, N, 3) (one E call for all)."""
         m, N = points.shape[:2]
-        samples = self.E(images, labels, projections, points.reshape(-1, 3))
+        samples = self.E(images, labels, projections, points.reshape(-1, 3), wanted=object_labels.repeat_interleave(N))
         per_object = [ViewSamples(samples.features[:, j * N:(j + 1) * N], samples.labels[:, j * N:(j + 1) * N])
                       for j in range(m)]
         return torch.cat([self.volumes(s, object_labels[j:j + 1]) for j, s in enumerate(per_object)])
