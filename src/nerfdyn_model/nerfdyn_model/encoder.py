@@ -90,15 +90,20 @@ def object_features(samples: ViewSamples, object_labels: Tensor) -> tuple[Tensor
     """y_j at the sampled points for every object j (mean of E over the views whose mask holds x).
 
     Args:
+        samples: features (V, N, n_o) and labels (V, N) at points every object reads, or (V, m, N, n_o)
+            and (V, m, N) at each object's own points.
         object_labels: (m,) the objects' labels in the label images.
     Returns:
         y: (m, N, n_o) (0 where no view sees the object); fraction: (m, N) share of views that do.
     """
-    hits = (samples.labels.unsqueeze(0) == object_labels.view(-1, 1, 1)).to(samples.features.dtype)  # (m, V, N)
-    count = hits.sum(dim=1)                                                                           # (m, N)
+    labels, features = samples.labels, samples.features
+    if labels.dim() == 2:
+        labels, features = labels.unsqueeze(1), features.unsqueeze(1)
+    hits = (labels == object_labels.view(1, -1, 1)).to(features.dtype)                              # (V, m, N)
+    count = hits.sum(dim=0)                                                                           # (m, N)
     # A broadcast sum over views: einsum's bmm path here costs ~10x more, forward and backward.
-    y = (hits.unsqueeze(-1) * samples.features.unsqueeze(0)).sum(1) / count.clamp(min=1).unsqueeze(-1)
-    return y, count / samples.labels.shape[0]
+    y = (hits.unsqueeze(-1) * features).sum(0) / count.clamp(min=1).unsqueeze(-1)
+    return y, count / labels.shape[0]
 
 
 class VolumeEncoder(nn.Module):
@@ -178,9 +183,10 @@ class ObjectEncoder(nn.Module):
         """(m, C, D, H, W) Φ's input for object j read at its own points (m, N, 3) (one E call for all)."""
         m, N = points.shape[:2]
         samples = self.E(images, labels, projections, points.reshape(-1, 3), wanted=object_labels.repeat_interleave(N))
-        per_object = [ViewSamples(samples.features[:, j * N:(j + 1) * N], samples.labels[:, j * N:(j + 1) * N])
-                      for j in range(m)]
-        return torch.cat([self.volumes(s, object_labels[j:j + 1]) for j, s in enumerate(per_object)])
+        V = samples.labels.shape[0]
+        # (V, m, N) per object: a reshape, not slices (a slice's backward zero-fills the whole tensor)
+        per_object = ViewSamples(samples.features.reshape(V, m, N, -1), samples.labels.reshape(V, m, N))
+        return self.volumes(per_object, object_labels)
 
     def transformed(self, images: Tensor, labels: Tensor, projections: Tensor, state: ObjectState,
                     q: Tensor) -> ObjectState:
