@@ -226,6 +226,25 @@ def test_warped_volume_equals_reprojected_transform(model, frames):
         assert torch.allclose(warped, ref.latents, atol=1e-4), shift
 
 
+def test_object_centered_world_model_pusher_latents_are_the_reprojected_ones(frames, make_config):
+    """With ``phi_input='object_centered'`` the world model's T(q)[z_a] (stored volume, no warp) is
+    the re-projected T(q) for any planar shift, not only voxel-sized ones."""
+    from nerfdyn_model.autoencoder import CompositionalAutoencoder
+    from nerfdyn_model.train_autoencoder import frame_tensors
+
+    torch.manual_seed(0)
+    model = CompositionalAutoencoder(make_config(phi_input='object_centered')).eval()
+    images, labels, proj, objs = frame_tensors(frames[0], 'cpu')
+    enc = model.encoder
+    with torch.no_grad():
+        state, volumes = enc.encode_with_volumes(images, labels, proj, objs)
+        for shift in ([0.013, 0.0, 0.0], [-0.021, 0.034, 0.0]):
+            q = torch.tensor([*shift, 0.0, 0.0, 0.0, 1.0])
+            ref = enc.transformed(images, labels, proj, state, q)
+            warped = enc.Phi(enc.warped_volumes(volumes, q[:3].expand(len(objs), 3)))
+            torch.testing.assert_close(warped, ref.latents, atol=1e-5, rtol=1e-4)
+
+
 def test_planar_warp_equals_the_trilinear_one(model):
     """The pusher's planar shifts take a 2-D grid_sample over the z planes: the same values as the
     trilinear grid_sample of the whole volume, for sub-voxel shifts and shifts that leave the grid."""
