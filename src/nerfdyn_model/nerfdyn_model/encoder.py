@@ -61,17 +61,11 @@ class FeatureEncoder(nn.Module):
         E is evaluated where a view sees an object there, or only the object ``wanted`` (N,) when a
         point is read for one object alone. ``every_pair`` evaluates it at every (view, point) (the
         plain path the tests compare the fast one with; features there are E's values instead of 0)."""
-        V, _, H, W = images.shape
-        uv, depth = project(points, projections)                                    # (V, N, 2), (V, N)
-        norm = torch.stack([(uv[..., 0] + 0.5) / W * 2 - 1, (uv[..., 1] + 0.5) / H * 2 - 1], dim=-1)
+        V = images.shape[0]
+        norm, depth, lab = self.point_labels(labels, projections, points)
         rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
                             align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
         coords = torch.cat([norm, depth.unsqueeze(-1)], dim=-1)
-        col, row = uv[..., 0].round().long(), uv[..., 1].round().long()
-        inside = (depth > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
-        flat = (row.clamp(0, H - 1) * W + col.clamp(0, W - 1))
-        lab = torch.gather(labels.reshape(V, -1), 1, flat)
-        lab = torch.where(inside, lab, torch.full_like(lab, -1))
         # y_j only averages E where a view's label is an object (label > 0), so E runs on those pairs
         # alone (~20 % of them): the same y_j, forward and backward, at a fifth of the cost
         if every_pair:
@@ -79,6 +73,19 @@ class FeatureEncoder(nn.Module):
         seen = ((lab > 0) if wanted is None else (lab == wanted)).nonzero(as_tuple=True)
         feats = self._features(rgb[seen], coords[seen])
         return ViewSamples(feats.new_zeros(V, points.shape[0], feats.shape[-1]).index_put(seen, feats), lab)
+
+    @staticmethod
+    def point_labels(labels: Tensor, projections: Tensor, points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Where the views see points (N, 3): (V, N, 2) image coordinates in [-1, 1], (V, N) depths and
+        (V, N) labels (-1 outside the image or behind the camera)."""
+        V, H, W = labels.shape
+        uv, depth = project(points, projections)                                    # (V, N, 2), (V, N)
+        norm = torch.stack([(uv[..., 0] + 0.5) / W * 2 - 1, (uv[..., 1] + 0.5) / H * 2 - 1], dim=-1)
+        col, row = uv[..., 0].round().long(), uv[..., 1].round().long()
+        inside = (depth > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        flat = (row.clamp(0, H - 1) * W + col.clamp(0, W - 1))
+        lab = torch.gather(labels.reshape(V, -1), 1, flat)
+        return norm, depth, torch.where(inside, lab, torch.full_like(lab, -1))
 
     def _features(self, rgb: Tensor, coords: Tensor) -> Tensor:
         """(..., 3) colors and (..., 3) (u, v, d) → (..., n_o) fp32."""
@@ -170,10 +177,8 @@ class ObjectEncoder(nn.Module):
         return self.encode_with_volumes(images, labels, projections, object_labels)[0]
 
     def phi_points(self, centers: Tensor) -> Tensor:
-        """(m, N, 3) where Φ reads y_j: X_h, or X_h moved onto each object's center (``object_centered``)."""
+        """(m, N, 3) where Φ reads y_j with ``phi_input='object_centered'``: X_h moved onto each center."""
         pts = self.grid_points.reshape(-1, 3)
-        if self.cfg.phi_input == 'workspace':
-            return pts.unsqueeze(0).expand(len(centers), -1, -1)
         middle = (torch.tensor(self.cfg.workspace_min, device=pts.device) +
                   torch.tensor(self.cfg.workspace_max, device=pts.device)) / 2
         return pts.unsqueeze(0) + (centers - middle).unsqueeze(1)
@@ -218,12 +223,15 @@ class ObjectEncoder(nn.Module):
     def encode_with_volumes(self, images: Tensor, labels: Tensor, projections: Tensor,
                             object_labels: Tensor) -> tuple[ObjectState, Tensor]:
         """Like ``forward``, also returning Φ's input volumes (m, C, D, H, W) (kept to warp for T(q))."""
-        samples = self.E(images, labels, projections, self.grid_points.reshape(-1, 3))
-        boxes = self.hull_boxes(samples.labels, object_labels)
-        centers = boxes.mean(dim=1)
+        grid = self.grid_points.reshape(-1, 3)
         if self.cfg.phi_input == 'workspace':
+            samples = self.E(images, labels, projections, grid)
+            boxes = self.hull_boxes(samples.labels, object_labels)
             vol = self.volumes(samples, object_labels)
-        else:
+            centers = boxes.mean(dim=1)
+        else:   # the hull needs only the labels on X_h; E runs on each object's own grid
+            boxes = self.hull_boxes(self.E.point_labels(labels, projections, grid)[2], object_labels)
+            centers = boxes.mean(dim=1)
             vol = self.centered_volumes(images, labels, projections, object_labels, self.phi_points(centers))
         return ObjectState(self.Phi(vol), centers, boxes, object_labels), vol
 
