@@ -121,7 +121,8 @@ def test_sim_mask_model_graph(ros_graph, graph_client):
     graph_client.spin_until(errors_counted, timeout=10, what='the bad images counted on /diagnostics')
     assert model.running()
 
-    assert model.stop() == 0     # SIGINT to the process group: clean exit
+    code = model.stop()     # SIGINT to the process group: clean exit
+    assert code == 0, f'exit code {code}; log:\n{model.log()}'
     assert 'Traceback' not in model.log(), model.log()
     assert sim.running() and mask.running()
 

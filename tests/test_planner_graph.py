@@ -210,7 +210,8 @@ def test_planner_commands_are_safe_and_enable_pauses_and_resumes(ros_graph, grap
     assert values['enabled'] == 'true'
     assert float(values['last_planning_s']) > 0 and float(values['expansions_per_second']) > 0
 
-    assert planner.stop() == 0                       # SIGINT: the worker thread stops, clean exit
+    code = planner.stop()                            # SIGINT: the worker thread stops, clean exit
+    assert code == 0, f'exit code {code}; log:\n{planner.log()}'
     assert 'Traceback' not in planner.log(), planner.log()
     print(f'test 1: {len(cell.commands)} commands, {time.monotonic() - t0:.1f} s')
 

@@ -100,7 +100,8 @@ def test_sim_node_to_mask_node(ros_graph, graph_client):
         assert s.level == b'\x00', (s.message, values)
         assert values['camera_info'] == 'ok' and int(values['published']) >= FRAMES
 
-    assert mask.stop() == 0     # SIGINT to the process group: clean exit
+    code = mask.stop()     # SIGINT to the process group: clean exit
+    assert code == 0, f'exit code {code}; log:\n{mask.log()}'
     assert 'Traceback' not in mask.log(), mask.log()
     assert sim.running()
 
