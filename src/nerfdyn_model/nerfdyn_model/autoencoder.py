@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerfdyn_model.config import AutoencoderConfig
 from nerfdyn_model.encoder import ObjectEncoder, ObjectState
-from nerfdyn_model.field import ConditionalNeRF
+from nerfdyn_model.field import object_field
 from nerfdyn_model.geometry import pixel_rays
 from nerfdyn_model.renderer import RenderOutput, object_densities, render_rays
 
@@ -25,6 +26,7 @@ class TrainingSample:
         ray_views: (R,) the view each ray belongs to.
         pixels: (R, 2) ray pixels (column, row) in the dilated union masks of their views.
         target_rgb: (R, 3) I ∘ M_tot at those pixels.
+        target_labels: (R,) the label image at those pixels (0 background), for the silhouette loss.
     """
 
     images: Tensor
@@ -35,6 +37,7 @@ class TrainingSample:
     ray_views: Tensor
     pixels: Tensor
     target_rgb: Tensor
+    target_labels: Tensor | None = None
 
     def to(self, device) -> TrainingSample:
         moved = {k: (v.to(device) if isinstance(v, Tensor) else v) for k, v in self.__dict__.items()}
@@ -46,7 +49,7 @@ class CompositionalAutoencoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.encoder = ObjectEncoder(cfg)
-        self.nerf = ConditionalNeRF(cfg)
+        self.nerf = object_field(cfg)          # f: the paper's MLP or the volume decoder
 
     # ----------------------------------------------------------------- encode
     def encode(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor) -> ObjectState:
@@ -61,14 +64,15 @@ class CompositionalAutoencoder(nn.Module):
         return render_rays(self.nerf, self.cfg, state, origins, dirs, jitter=jitter, dense=dense)
 
     def render_view_pixels(self, state: ObjectState, projections: Tensor, ray_views: Tensor, pixels: Tensor,
-                           jitter: bool = False, dense: bool = False) -> RenderOutput:
+                           jitter: bool = False, dense: bool = False, object_opacity: bool = False) -> RenderOutput:
         """Render pixels (R, 2) of several cameras (V, 3, 4); ``ray_views`` (R,) says whose."""
         origins, dirs = pixels.new_zeros(len(pixels), 3), pixels.new_zeros(len(pixels), 3)
         for v in ray_views.unique().tolist():
             sel = ray_views == v
             o, d = pixel_rays(projections[v], pixels[sel])
             origins[sel], dirs[sel] = o, d
-        return render_rays(self.nerf, self.cfg, state, origins, dirs, jitter=jitter, dense=dense)
+        return render_rays(self.nerf, self.cfg, state, origins, dirs, jitter=jitter, dense=dense,
+                           object_opacity=object_opacity)
 
     @torch.no_grad()
     def render_image(self, state: ObjectState, projection: Tensor, width: int, height: int,
@@ -98,19 +102,37 @@ class CompositionalAutoencoder(nn.Module):
 
     # ----------------------------------------------------------------- train
     def forward(self, sample: TrainingSample | list[TrainingSample], dense: bool = False) -> tuple[Tensor, Tensor]:
-        """The reconstruction loss of a sample (or of several scenes' samples: one forward, so that
-        DistributedDataParallel sees one per backward): mean squared error over all their rays, and
-        the rendered rgb (R, 3) in the samples' order."""
+        """The training loss of a sample (or of several scenes' samples: one forward, so that
+        DistributedDataParallel sees one per backward) and the rendered rgb (R, 3) in the samples'
+        order. The loss is the mean squared error over all their rays, plus ``silhouette_weight`` ·
+        the mean silhouette BCE when that weight is > 0."""
         samples = sample if isinstance(sample, list) else [sample]
-        rgb, target = [], []
+        with_silhouette = self.cfg.silhouette_weight > 0
+        rgb, target, silhouettes = [], [], []
         for s in samples:
             v = s.encoder_views
             state = self.encode(s.images[v], s.labels[v], s.projections[v], s.object_labels)
-            rgb.append(self.render_view_pixels(state, s.projections, s.ray_views, s.pixels,
-                                               jitter=self.training, dense=dense).rgb)
+            out = self.render_view_pixels(state, s.projections, s.ray_views, s.pixels, jitter=self.training,
+                                          dense=dense, object_opacity=with_silhouette)
+            rgb.append(out.rgb)
             target.append(s.target_rgb)
+            if with_silhouette:
+                silhouettes.append(silhouette_loss(out.object_opacity, s.target_labels, s.object_labels))
         rgb_all = torch.cat(rgb)
-        return ((rgb_all - torch.cat(target)) ** 2).mean(), rgb_all
+        loss = ((rgb_all - torch.cat(target)) ** 2).mean()
+        if with_silhouette:
+            loss = loss + self.cfg.silhouette_weight * torch.stack(silhouettes).mean()
+        return loss, rgb_all
+
+
+def silhouette_loss(object_opacity: Tensor, ray_labels: Tensor, object_labels: Tensor) -> Tensor:
+    """Mean BCE of each object's opacity share A_j (m, R) against its own mask M_j at the rays
+    (``ray_labels`` (R,) == ``object_labels`` (m,)): near 0 when the render's silhouettes match the
+    masks, large where an object is drawn on another's pixels, on background or missing."""
+    if ray_labels is None:
+        raise ValueError('the silhouette loss needs TrainingSample.target_labels')
+    masks = (ray_labels.unsqueeze(0) == object_labels.unsqueeze(1)).to(object_opacity.dtype)
+    return F.binary_cross_entropy(object_opacity.clamp(1e-5, 1 - 1e-5), masks)
 
 
 def psnr(mse: float) -> float:

@@ -18,6 +18,15 @@ class AutoencoderConfig:
     ``mask_channel`` adds the fraction of views whose mask contains a voxel as one more Φ input channel.
     ``hull_culling`` multiplies each object's density by the indicator of its visual-hull box (the
     renderer then only evaluates the NeRF inside it).
+
+    The object field f(x, z): ``decoder='mlp'`` is the paper's conditional NeRF, with z entering
+    once at its input (``nerf_conditioning='input'``) or FiLM-modulating every hidden layer
+    (``'film'``); ``decoder='volume'`` decodes z once into an object-local RGB-σ voxel grid
+    (``volume_grid`` (D, H, W) voxels over ``volume_extent`` (x, y, z) m around the object's center)
+    with 3D transposed convolutions and reads f by trilinear sampling (a departure, docs/design.md).
+    ``silhouette_weight`` λ adds λ · BCE(A_j, M_j) of each object's share of the rendered opacity
+    against its own mask; ``background_rays`` is the fraction of a step's rays drawn outside the
+    dilated union mask (target: black, no object).
     """
 
     name: str = 'cpu'
@@ -41,6 +50,13 @@ class AutoencoderConfig:
     nerf_hidden: tuple[int, ...] = (256, 256, 256)
     positional_frequencies: int = 4
     nerf_input: str = 'object_relative'
+    nerf_conditioning: str = 'input'                   # or 'film' (z modulates every hidden layer)
+    decoder: str = 'mlp'                               # or 'volume' (z -> voxel grid, trilinear reads)
+    volume_grid: tuple[int, int, int] = (24, 32, 32)   # (D, H, W) voxels of the decoded volume
+    volume_extent: tuple[float, float, float] = (0.14, 0.14, 0.12)   # (x, y, z) m, centered on the object
+    volume_channels: tuple[int, ...] = (128, 64, 32)   # transposed-conv widths; each doubles the size
+    volume_density_scale: float = 100.0                # σ = scale · softplus(raw + shift), 1/m
+    volume_density_shift: float = -4.0
     # rendering and training
     samples_per_ray: int = 32
     rays_per_step: int = 1024
@@ -52,13 +68,32 @@ class AutoencoderConfig:
     bf16: bool = False                                 # encoder + NeRF in bf16: 1.3x faster with AMX, 5x slower on AVX2
     density_threshold: float = 2.0                     # κ: occupancy = [σ > κ]
     learning_rate: float = 5e-4
+    warmup_steps: int = 0                              # linear learning-rate warm-up
+    grad_clip: float = 0.0                             # max gradient norm (0: no clipping)
     holdout_view_probability: float = 0.5
+    silhouette_weight: float = 0.0                     # λ of the per-object silhouette BCE
+    background_rays: float = 0.0                       # share of rays outside the dilated union mask
 
     def __post_init__(self) -> None:
         if self.nerf_input not in ('absolute', 'object_relative'):
             raise ValueError(f"nerf_input must be 'absolute' or 'object_relative', got {self.nerf_input!r}")
         if self.phi_input not in ('workspace', 'object_centered'):
             raise ValueError(f"phi_input must be 'workspace' or 'object_centered', got {self.phi_input!r}")
+        if self.nerf_conditioning not in ('input', 'film'):
+            raise ValueError(f"nerf_conditioning must be 'input' or 'film', got {self.nerf_conditioning!r}")
+        if self.decoder not in ('mlp', 'volume'):
+            raise ValueError(f"decoder must be 'mlp' or 'volume', got {self.decoder!r}")
+        if self.decoder == 'volume':
+            if self.nerf_input != 'object_relative':
+                raise ValueError("decoder='volume' is object-local: it needs nerf_input='object_relative'")
+            up = 2 ** len(self.volume_channels)
+            if len(self.volume_grid) != 3 or any(s % up or s < up for s in self.volume_grid):
+                raise ValueError(f'volume_grid {self.volume_grid} must be 3 multiples of 2^len(volume_channels) '
+                                 f'= {up}')
+            if len(self.volume_extent) != 3 or min(self.volume_extent) <= 0:
+                raise ValueError(f'volume_extent must be 3 positive sizes (m), got {self.volume_extent}')
+        if not 0.0 <= self.background_rays < 1.0 or self.silhouette_weight < 0:
+            raise ValueError('background_rays must be in [0, 1) and silhouette_weight >= 0')
         if len(self.grid) != 3 or min(self.grid) < 4:
             raise ValueError(f'grid must be 3 sizes >= 4, got {self.grid}')
         if len(self.phi_channels) != len(self.phi_strides):

@@ -130,23 +130,25 @@ def target_and_mask(frame: SceneFrame, view: int, cfg: AutoencoderConfig) -> tup
 
 def training_sample(frame: SceneFrame, cfg: AutoencoderConfig, rng: np.random.Generator) -> TrainingSample:
     """Rays sampled in the dilated union masks of ``target_views_per_step`` random views (one encoding
-    serves them all). With probability ``holdout_view_probability`` the encoder does not see the
-    first target view, so the model also learns to render views it was not given."""
+    serves them all), and a ``background_rays`` share of them outside those masks (target black).
+    With probability ``holdout_view_probability`` the encoder does not see the first target view, so
+    the model also learns to render views it was not given."""
     V = frame.images.shape[0]
     targets = rng.choice(V, size=min(cfg.target_views_per_step, V), replace=False).tolist()
     holdout = rng.random() < cfg.holdout_view_probability
     views = [v for v in range(V) if not (holdout and v == targets[0])]
-    per_view = []
+    n_background = round(cfg.rays_per_step * cfg.background_rays)
+    inner, outer, images = [], [], np.zeros((V, *frame.images.shape[1:]), np.float32)
     for v in targets:
-        target, mask = target_and_mask(frame, v, cfg)
-        rows, cols = np.nonzero(mask)
-        per_view.append((v, rows, cols, target[rows, cols]))
-    total = sum(len(r) for _, r, _, _ in per_view)
-    pick = rng.choice(total, size=min(cfg.rays_per_step, total), replace=False)
-    ray_views = np.concatenate([np.full(len(r), v) for v, r, _, _ in per_view])[pick]
-    rows = np.concatenate([r for _, r, _, _ in per_view])[pick]
-    cols = np.concatenate([c for _, _, c, _ in per_view])[pick]
-    rgb = np.concatenate([t for _, _, _, t in per_view])[pick]
+        images[v], mask = target_and_mask(frame, v, cfg)
+        for region, pool in ((mask, inner), (~mask, outer)):
+            rows, cols = np.nonzero(region)
+            pool.append((np.full(len(rows), v), rows, cols))
+    picked = [_pick(inner, cfg.rays_per_step - n_background, rng)]
+    if n_background:
+        picked.append(_pick(outer, n_background, rng))
+    ray_views, rows, cols = (np.concatenate(parts) for parts in zip(*picked, strict=True))
+    rgb = images[ray_views, rows, cols]
     return TrainingSample(
         images=torch.from_numpy(frame.images).permute(0, 3, 1, 2).float() / 255.0,
         labels=torch.from_numpy(frame.labels.astype(np.int64)),
@@ -156,4 +158,13 @@ def training_sample(frame: SceneFrame, cfg: AutoencoderConfig, rng: np.random.Ge
         ray_views=torch.from_numpy(ray_views.astype(np.int64)),
         pixels=torch.from_numpy(np.stack([cols, rows], 1).astype(np.float32)),
         target_rgb=torch.from_numpy(rgb.astype(np.float32)),
+        target_labels=torch.from_numpy(frame.labels[ray_views, rows, cols].astype(np.int64)),
     )
+
+
+def _pick(pool: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n: int,
+          rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``n`` distinct (view, row, column) rays drawn from the pooled per-view pixel lists."""
+    views, rows, cols = (np.concatenate(parts) for parts in zip(*pool, strict=True))
+    pick = rng.choice(len(rows), size=min(n, len(rows)), replace=False)
+    return views[pick], rows[pick], cols[pick]

@@ -11,21 +11,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from nerfdyn_model.config import AutoencoderConfig
 from nerfdyn_model.encoder import ObjectState, bf16_autocast
-from nerfdyn_model.field import ConditionalNeRF
 from nerfdyn_model.geometry import ray_box_bounds
 
 
 @dataclass
 class RenderOutput:
-    """rgb (R, 3) composite color (black background), opacity (R,), depth (R,) expected distance."""
+    """rgb (R, 3) composite color (black background), opacity (R,), depth (R,) expected distance;
+    object_opacity (m, R) each object's share of the opacity, A_j = Σ_k w_k σ_jk / σ_k (when asked)."""
 
     rgb: Tensor
     opacity: Tensor
     depth: Tensor
+    object_opacity: Tensor | None = None
 
 
 def sample_along_rays(near: Tensor, far: Tensor, n: int, jitter: bool) -> tuple[Tensor, Tensor]:
@@ -38,11 +39,12 @@ def sample_along_rays(near: Tensor, far: Tensor, n: int, jitter: bool) -> tuple[
     return t, step.expand(-1, n)
 
 
-def object_densities(nerf: ConditionalNeRF, cfg: AutoencoderConfig, state: ObjectState, points: Tensor,
+def object_densities(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, points: Tensor,
                      dense: bool = False) -> tuple[Tensor, Tensor]:
     """σ_j and c_j of every object at every point.
 
     Args:
+        field: the object field f (``ConditionalNeRF`` or ``VolumeField``).
         points: (P, 3) world points.
     Returns:
         sigma (m, P), color (m, P, 3) — zero outside an object's hull box when ``hull_culling``.
@@ -56,36 +58,42 @@ def object_densities(nerf: ConditionalNeRF, cfg: AutoencoderConfig, state: Objec
     local = points.unsqueeze(0) - state.centers.unsqueeze(1) if cfg.nerf_input == 'object_relative' \
         else points.unsqueeze(0).expand(m, -1, -1)
     autocast = bf16_autocast(cfg.bf16, points.device)
-    if dense or not cfg.hull_culling:
+    # a volume is decoded once per object and read everywhere: culling would save nothing
+    if dense or not cfg.hull_culling or cfg.decoder == 'volume':
         with autocast:
-            s, c = nerf(local.reshape(-1, 3), state.latents.unsqueeze(1).expand(-1, P, -1).reshape(m * P, -1))
-        s, c = s.float().reshape(m, P), c.float().reshape(m, P, 3)
-        return s * inside, c
+            s, c = field(local, state.latents)
+        return s.float() * inside, c.float()
     obj, idx = inside.nonzero(as_tuple=True)
     sigma = points.new_zeros(m, P)
     color = points.new_zeros(m, P, 3)
     if obj.numel():
         with autocast:
-            s, c = nerf(local[obj, idx], state.latents[obj])
+            s, c = field.forward_points(local[obj, idx], state.latents, obj)
         sigma = sigma.index_put((obj, idx), s.float())
         color = color.index_put((obj, idx), c.float())
     return sigma, color
 
 
-def render_rays(nerf: ConditionalNeRF, cfg: AutoencoderConfig, state: ObjectState, origins: Tensor, dirs: Tensor,
-                jitter: bool = False, dense: bool = False) -> RenderOutput:
-    """Render rays (R, 3) through the composed scene; samples only inside the workspace box X."""
+def render_rays(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, origins: Tensor, dirs: Tensor,
+                jitter: bool = False, dense: bool = False, object_opacity: bool = False) -> RenderOutput:
+    """Render rays (R, 3) through the composed scene; samples only inside the workspace box X.
+    ``object_opacity`` also returns each object's share of the opacity (occlusion-aware, no extra
+    field calls)."""
     box_min = torch.tensor(cfg.workspace_min, device=origins.device)
     box_max = torch.tensor(cfg.workspace_max, device=origins.device)
     near, far, _ = ray_box_bounds(origins, dirs, box_min, box_max)
     t, delta = sample_along_rays(near, far, cfg.samples_per_ray, jitter)                     # (R, S)
     points = origins.unsqueeze(1) + t.unsqueeze(-1) * dirs.unsqueeze(1)                       # (R, S, 3)
     R, S = t.shape
-    sigma_j, color_j = object_densities(nerf, cfg, state, points.reshape(-1, 3), dense)
+    sigma_j, color_j = object_densities(field, cfg, state, points.reshape(-1, 3), dense)
     sigma = sigma_j.sum(0)                                                                    # (R*S,)
     color = (sigma_j.unsqueeze(-1) * color_j).sum(0) / sigma.clamp(min=1e-8).unsqueeze(-1)
     sigma, color = sigma.reshape(R, S), color.reshape(R, S, 3)
     alpha = 1.0 - torch.exp(-sigma * delta)
     transmittance = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], 1), 1)[:, :-1]
     weights = alpha * transmittance
-    return RenderOutput((weights.unsqueeze(-1) * color).sum(1), weights.sum(1), (weights * t).sum(1))
+    shares = None
+    if object_opacity:
+        share = sigma_j.reshape(-1, R, S) / sigma.clamp(min=1e-8).unsqueeze(0)
+        shares = (weights.unsqueeze(0) * share).sum(-1)                                       # (m, R)
+    return RenderOutput((weights.unsqueeze(-1) * color).sum(1), weights.sum(1), (weights * t).sum(1), shares)

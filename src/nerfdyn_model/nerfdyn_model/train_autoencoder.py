@@ -73,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='config overrides, e.g. rays_per_step=512 bf16=true')
     p.add_argument('--steps', type=int, default=100000, help='stop after this many steps')
     p.add_argument('--minutes', type=float, default=0.0, help='stop after this wall time (0 = no limit)')
+    p.add_argument('--cpu-minutes', type=float, default=0.0,
+                   help="stop after this much of the process's CPU time spent in training steps (0 = no limit; "
+                        'evaluation, previews and checkpoints do not count)')
+    p.add_argument('--snapshots', type=float, nargs='*', default=[], metavar='CPU_MINUTES',
+                   help='also keep snapshot_<M>cpumin.pt when the training CPU time passes each M (learning curves)')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--device', default='cpu', help="'cpu' or 'cuda' (default cpu)")
     p.add_argument('--threads', type=int, default=0, help='torch CPU threads (default: torch decides)')
@@ -149,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def learning_rate(at_step: int) -> float:
         progress = min(at_step / max(args.steps, 1), 1.0)
-        return cfg.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
+        warm = min(1.0, (at_step + 1) / cfg.warmup_steps) if cfg.warmup_steps else 1.0
+        return warm * cfg.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
     step, history = 0, []
     if args.resume and (out / 'train_state.pt').is_file():
         state = torch.load(out / 'train_state.pt', map_location=device, weights_only=True)
@@ -168,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     t_start, start_step = time.monotonic(), step
     # --init: the new run's clock and step count start at 0; where its weights came from is recorded
     spent_before = 0.0 if args.init else float(extra.get('train_seconds', 0.0))
+    cpu_spent = 0.0 if args.init else float(extra.get('train_cpu_seconds', 0.0))   # in training steps only
+    snapshots = sorted(m for m in args.snapshots if m * 60 > cpu_spent)
     init_extra = {k: v for k, v in extra.items() if k.startswith('init')}
     if args.init:
         init_extra = {'init': str(args.init), 'init_step': int(extra.get('step', 0)),
@@ -178,37 +186,50 @@ def main(argv: list[str] | None = None) -> int:
     def save(final: bool = False) -> None:
         seconds = spent_before + time.monotonic() - t_start
         save_checkpoint(out / 'checkpoint.pt', model, {**init_extra, 'step': step, 'train_seconds': seconds,
-                                                       'seed': args.seed, 'command': ' '.join(sys.argv)})
+                                                       'train_cpu_seconds': cpu_spent, 'seed': args.seed,
+                                                       'command': ' '.join(sys.argv)})
         torch.save({'optimizer': optimizer.state_dict(), 'step': step}, out / 'train_state.pt')
         held_mse = evaluate_held(model, held[:8], device, cfg) if held else float('nan')
-        metrics = {'config': cfg.to_dict(), 'step': step, 'train_seconds': seconds,
+        metrics = {'config': cfg.to_dict(), 'step': step, 'train_seconds': seconds, 'train_cpu_seconds': cpu_spent,
                    'steps_per_second': (step - start_step) / max(time.monotonic() - t_start, 1e-9),
                    'held_out_ray_psnr': psnr(held_mse), 'frames': len(train), 'world_size': world,
                    'threads': torch.get_num_threads(), 'final': final, 'history': history}
         (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
 
     while step < args.steps:
-        stop = bool(args.minutes) and time.monotonic() - t_start > args.minutes * 60
+        stop = (bool(args.minutes) and time.monotonic() - t_start > args.minutes * 60) or \
+            (bool(args.cpu_minutes) and cpu_spent > args.cpu_minutes * 60)
         if distributed:   # rank 0's clock decides for everyone, or a rank is left waiting in a collective
             flag = torch.tensor([float(stop)], device=device if device.type == 'cuda' else 'cpu')
             dist.broadcast(flag, src=0)
             stop = bool(flag.item())
         if stop:
             break
+        cpu_at = time.process_time()
         model.train()
         for group in optimizer.param_groups:
             group['lr'] = learning_rate(step)
-        loss, _ = net([draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)])
+        batch = [draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)]
+        loss, rgb = net(batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
         step += 1
-        window.append(float(loss.detach()))
+        # the log's PSNR is photometric whatever else the loss holds
+        window.append(float(((rgb.detach() - torch.cat([b.target_rgb for b in batch])) ** 2).mean()))
+        cpu_spent += time.process_time() - cpu_at
+        if main_process and snapshots and cpu_spent >= snapshots[0] * 60:
+            save_checkpoint(out / f'snapshot_{snapshots.pop(0):g}cpumin.pt', model,
+                            {'step': step, 'train_cpu_seconds': cpu_spent, 'seed': args.seed,
+                             'train_seconds': spent_before + time.monotonic() - t_start})
         bar.update()
         if step % args.log_every == 0 and main_process:
             mse = float(np.mean(window))
             window.clear()
-            history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start, 'loss': mse,
+            history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start,
+                            'cpu_seconds': cpu_spent, 'loss': mse,
                             'psnr': psnr(mse), 'lr': optimizer.param_groups[0]['lr']})
             bar.set_postfix(loss=f'{mse:.4f}', psnr=f'{psnr(mse):.1f}dB')
         if main_process and step % args.checkpoint_every == 0:
@@ -241,7 +262,10 @@ def evaluate_held(model: CompositionalAutoencoder, frames: list[SceneFrame], dev
     model.eval()
     rng = np.random.default_rng(0)
     eval_cfg = replace(cfg, holdout_view_probability=0.0, target_views_per_step=4, rays_per_step=4096)
-    errs = [float(model(training_sample(f, eval_cfg, rng).to(device))[0]) for f in frames]
+    errs = []
+    for f in frames:
+        sample = training_sample(f, eval_cfg, rng).to(device)
+        errs.append(float(((model(sample)[1] - sample.target_rgb) ** 2).mean()))
     model.train()
     return float(np.mean(errs))
 
