@@ -22,10 +22,10 @@ import yaml
 from mcap.opcode import Opcode
 from mcap.reader import breakup_chunk
 from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
+from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, StreamReader
 
 from nerfdyn_sim import messages as m
-from nerfdyn_sim.bag import SIDECAR
+from nerfdyn_sim.bag import CHUNK_CRC_OFFSET, FOOTER_SIZE, SIDECAR, file_crc
 from nerfdyn_sim.calibration import cameras_from_dict
 from nerfdyn_sim.cameras import PinholeCamera
 
@@ -121,6 +121,11 @@ def iter_messages(bag: Path, problems: list[str] | None = None) -> Iterator[RawM
         for rec in _mcap_records(path, detail):
             if isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
+                if ch is None and detail:   # declared in a chunk left out: the summary repeats it
+                    summary_schemas, summary_channels = _summary_declarations(path)
+                    schemas = {**summary_schemas, **schemas}
+                    channels = {**summary_channels, **channels}
+                    ch = channels.get(rec.channel_id)
                 if ch is not None and ch.schema_id in schemas:
                     yield RawMessage(ch.topic, schemas[ch.schema_id], rec.log_time, rec.data)
             elif isinstance(rec, Channel):
@@ -135,42 +140,97 @@ def iter_messages(bag: Path, problems: list[str] | None = None) -> Iterator[RawM
 
 
 def _mcap_records(path: Path, detail: list[str]) -> Iterator[McapRecord]:
-    """The file's records with chunks expanded; on damage, what can be salvaged of the broken chunk,
-    and a description of the damage appended to ``detail``."""
+    """The file's records with chunks expanded and every CRC the writer filled in checked.
+
+    A chunk that fails its CRC is left out whole (nothing in it can be trusted) and reading goes on
+    after it; a file cut short yields what can be salvaged of its last chunk. Each problem is appended
+    to ``detail``, naming the byte where the readable data ends."""
     with open(path, 'rb') as f:
-        good_end = 0
-        complete = False
-        try:
-            for rec in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
-                if isinstance(rec, Chunk):
-                    yield from breakup_chunk(rec, validate_crc=True)  # a list: all or nothing
-                else:
-                    yield rec
-                good_end = f.tell()
-                complete = complete or isinstance(rec, Footer)
-        except Exception as exc:
-            detail.append(f'{path.name} is damaged at byte {good_end} ({type(exc).__name__}: {exc})')
-            f.seek(max(good_end, MAGIC_SIZE))
-            yield from _salvage_chunk(f.read())
-            return
-        if not complete:
-            detail.append(f'{path.name} is truncated (no MCAP footer)')
+        good_end, resume_at = 0, None
+        footer: Footer | None = None
+        while True:
+            try:
+                if resume_at is None:
+                    records = StreamReader(f, emit_chunks=True, validate_crcs=True).records
+                else:   # past a bad chunk: the data-section CRC cannot be checked from the middle
+                    f.seek(resume_at)
+                    records = StreamReader(f, skip_magic=True, emit_chunks=True, validate_crcs=True).records
+                for rec in records:
+                    if isinstance(rec, Chunk):
+                        yield from breakup_chunk(rec, validate_crc=True)  # a list: all or nothing
+                    else:
+                        yield rec
+                    good_end = f.tell()
+                    footer = rec if isinstance(rec, Footer) else footer
+                break
+            except CRCValidationError as exc:   # a complete record whose bytes changed
+                if isinstance(exc.record, Chunk):
+                    end = f.tell()
+                    detail.append(f'{path.name} is damaged: the chunk at bytes {good_end}-{end} fails its CRC '
+                                  f'and was left out (its messages from {exc.record.message_start_time} to '
+                                  f'{exc.record.message_end_time} ns); readable data ends at byte {good_end}')
+                    good_end = resume_at = end
+                    continue
+                detail.append(f'{path.name} is damaged: the data section fails its CRC (damage outside the '
+                              f'chunks, which passed theirs); readable data ends at byte {good_end}')
+                return
+            except Exception as exc:
+                f.seek(max(good_end, MAGIC_SIZE))
+                salvaged: list[McapRecord] = []
+                end = good_end + _salvage_chunk(f.read(), salvaged)
+                yield from salvaged
+                detail.append(f'{path.name} is damaged or cut short after byte {good_end} '
+                              f'({type(exc).__name__}: {exc}); readable data ends at byte {end}')
+                return
+        if footer is None:
+            detail.append(f'{path.name} is truncated (no MCAP footer); readable data ends at byte {good_end}')
+        elif footer.summary_crc:
+            at = f.seek(0, io.SEEK_END) - MAGIC_SIZE - FOOTER_SIZE
+            if file_crc(f, footer.summary_start, at + 25) != footer.summary_crc:
+                detail.append(f'{path.name} is damaged: its summary section (bytes {footer.summary_start}-{at}) '
+                              'fails its CRC; the messages before it passed their chunk CRCs')
 
 
-def _salvage_chunk(tail: bytes) -> Iterator[McapRecord]:
-    """Records of an uncompressed chunk that starts ``tail`` and is cut short (or corrupt) somewhere."""
+def _summary_declarations(path: Path) -> tuple[dict[int, str], dict[int, Channel]]:
+    """Schemas (id → name) and channels of the file's summary section ({} where it is unreadable)."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, Channel] = {}
+    try:
+        with open(path, 'rb') as f:
+            f.seek(f.seek(0, io.SEEK_END) - MAGIC_SIZE - FOOTER_SIZE + 9)
+            (start,) = struct.unpack('<Q', f.read(8))
+            f.seek(start)
+            for rec in StreamReader(f, skip_magic=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+    except Exception:   # a damaged summary: nothing more to learn from it
+        pass
+    return schemas, channels
+
+
+def _salvage_chunk(tail: bytes, out: list[McapRecord]) -> int:
+    """Append to ``out`` the complete records of an uncompressed chunk that starts ``tail`` and is cut
+    short; return the offset in ``tail`` where the last of them ends (0: nothing salvaged)."""
     if len(tail) < 45 or tail[0] != Opcode.CHUNK:
-        return
-    pos = 1 + 8 + 8 + 8 + 8 + 4   # opcode, record length, start/end time, uncompressed size, crc
+        return 0
+    pos = CHUNK_CRC_OFFSET + 4     # opcode, record length, start/end time, uncompressed size, crc
+    (length,) = struct.unpack_from('<Q', tail, 1)
     (n,) = struct.unpack_from('<I', tail, pos)
     compression = tail[pos + 4: pos + 4 + n]
     pos += 4 + n + 8               # compression string, records length
-    if compression:
-        return                     # a compressed chunk cannot be read in part
+    if compression or 9 + length <= len(tail):
+        return 0                   # compressed, or complete (then damaged, not cut short): nothing to trust
+    stream = io.BytesIO(tail[pos:])
+    end = 0
     try:
-        yield from StreamReader(io.BytesIO(tail[pos:]), skip_magic=True).records
+        for rec in StreamReader(stream, skip_magic=True).records:
+            out.append(rec)
+            end = pos + stream.tell()
     except Exception:
-        return
+        pass
+    return end
 
 
 def list_topics(bag: Path) -> dict[str, str]:

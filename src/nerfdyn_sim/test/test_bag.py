@@ -131,10 +131,12 @@ def test_garbage_in_the_middle_is_reported(dataset, tmp_path):
     mcap_file.write_bytes(bytes(data))
     with pytest.raises(CorruptBagError, match=mcap_file.name) as info:
         load_episode(bag)
-    assert 0 < len(info.value.partial.frames) < len(full.frames)
+    # this small bag is one chunk: its CRC fails, so none of it is trusted (test_bag_integrity has
+    # bags of several chunks, where the others are kept)
+    assert 'fails its CRC' in str(info.value) and len(info.value.partial.frames) < len(full.frames)
     problems = []
     salvaged = list(iter_messages(bag, problems))
-    assert problems and 0 < len(salvaged) < sum(full.topic_counts.values())
+    assert problems and len(salvaged) < sum(full.topic_counts.values())
 
 
 def test_missing_bag_and_empty_directory(tmp_path):
