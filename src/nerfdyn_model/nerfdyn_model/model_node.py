@@ -34,25 +34,21 @@ calibration file does not exist yet (sim_node writes it at start-up), the node w
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
-import rclpy
-import rclpy.executors
 import torch
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout
 
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, run_node
 from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, load_checkpoint
 from nerfdyn_model.model_io import (
     DEFAULT_EYE,
@@ -134,10 +130,6 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
-class StartupError(RuntimeError):
-    """A configuration problem the node cannot run with (bad parameter, checkpoint, table or calibration)."""
-
-
 def _stamp(stamp_ns: int) -> Time:
     return Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
 
@@ -193,11 +185,12 @@ class ModelNode(Node):
         self.calibration: Calibration | None = None
         self.observations: ObservationSubscriber | None = None
         self.sync: ObservationSynchronizer | None = None
-        self._latents_pub = self.create_publisher(Float32MultiArray, LATENTS_TOPIC, RELIABLE_QOS)
-        self._centers_pub = self.create_publisher(PoseArray, CENTERS_TOPIC, RELIABLE_QOS)
-        self._render_pub = self.create_publisher(Image, RENDER_TOPIC, qos_profile_sensor_data) \
+        # guarded: a callback still running while rclpy shuts down publishes nothing (and raises nothing)
+        self._latents_pub = guarded_publisher(self, Float32MultiArray, LATENTS_TOPIC, RELIABLE_QOS)
+        self._centers_pub = guarded_publisher(self, PoseArray, CENTERS_TOPIC, RELIABLE_QOS)
+        self._render_pub = guarded_publisher(self, Image, RENDER_TOPIC, qos_profile_sensor_data) \
             if self.render_enabled else None
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
         self.diagnostics_period = p['diagnostics_period']
         self._last_diag = time.monotonic()
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
@@ -350,30 +343,9 @@ class ModelNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point; ``args`` is a full argv (program name first), default ``sys.argv``."""
-    argv = sys.argv if args is None else args
-    params = '\n'.join(f'  {name} (default {default!r}): {doc}' for name, (default, doc, _) in PARAMETERS.items())
-    parser = argparse.ArgumentParser(
-        prog='model_node', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='Encode the synchronized camera images and object labels with the NeRF autoencoder: '
-                    f'\n{LATENTS_TOPIC}, {CENTERS_TOPIC}, {RENDER_TOPIC}, status on /diagnostics.',
-        epilog=f'ROS parameters (set with --ros-args -p name:=value):\n{params}')
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and a clear error for stray arguments
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = ModelNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except (StartupError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        print(f'model_node: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(ModelNode, prog='model_node', parameters=PARAMETERS, argv=args,
+                    description='Encode the synchronized camera images and object labels with the NeRF autoencoder: '
+                                f'\n{LATENTS_TOPIC}, {CENTERS_TOPIC}, {RENDER_TOPIC}, status on /diagnostics.')
 
 
 if __name__ == '__main__':

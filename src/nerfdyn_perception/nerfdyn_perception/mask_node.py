@@ -11,25 +11,18 @@ If the calibration file does not exist yet (sim_node writes it at start-up), the
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
-import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    InvalidTopicNameException,
-)
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import CameraInfo, Image
 
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, run_node
 from nerfdyn_perception.calibration import (
     Calibration,
     CalibrationError,
@@ -67,10 +60,6 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
-class StartupError(RuntimeError):
-    """A configuration problem the node cannot run with (bad parameter, table or calibration)."""
-
-
 class MaskNode(Node):
     """Thin adapter around ``masks.Masker``; see the module docstring for topics."""
 
@@ -97,7 +86,7 @@ class MaskNode(Node):
         self.labels_topics: dict[str, str] = {}
         self._label_pubs = {}
         self._last_diag = time.monotonic()
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
         if not self._try_load_calibration():
             self.get_logger().info(f'waiting for the calibration file {self.calibration_path}')
@@ -131,7 +120,7 @@ class MaskNode(Node):
         for cam in calibration.cameras:
             self.stats[cam.name] = CameraStats()
             try:
-                self._label_pubs[cam.name] = self.create_publisher(Image, topics[cam.name], qos_profile_sensor_data)
+                self._label_pubs[cam.name] = guarded_publisher(self, Image, topics[cam.name], qos_profile_sensor_data)
             except InvalidTopicNameException as exc:
                 raise StartupError(f'labels_topic {self.labels_topic_format!r} gives an invalid topic name '
                                    f'{topics[cam.name]!r} for camera {cam.name!r}: {exc}') from exc
@@ -220,32 +209,11 @@ class MaskNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point; ``args`` is a full argv (program name first), default ``sys.argv``."""
-    argv = sys.argv if args is None else args
-    params = '\n'.join(f'  {name} (default {default!r}): {doc}' for name, (default, doc, _) in PARAMETERS.items())
-    parser = argparse.ArgumentParser(
-        prog='mask_node', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='Color-threshold object labels for every calibrated camera: /<camera>/object_labels '
-                    '(mono8),\nstatus on /diagnostics.',
-        epilog=f'ROS parameters (set with --ros-args -p name:=value):\n{params}')
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and a clear error for stray arguments
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = MaskNode()
-        # SingleThreadedExecutor: rclpy.experimental.EventsExecutor (lower overhead) fires no timers and
-        # delivers no messages with these wheels (rclpy 7.1.6, checked).
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except (StartupError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        print(f'mask_node: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    # SingleThreadedExecutor (run_node's): rclpy.experimental.EventsExecutor (lower overhead) fires no timers
+    # and delivers no messages with these wheels (rclpy 7.1.6, checked).
+    return run_node(MaskNode, prog='mask_node', parameters=PARAMETERS, argv=args,
+                    description='Color-threshold object labels for every calibrated camera: /<camera>/object_labels '
+                                '(mono8),\nstatus on /diagnostics.')
 
 
 if __name__ == '__main__':

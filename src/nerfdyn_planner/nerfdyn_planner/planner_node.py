@@ -33,7 +33,6 @@ and then logs ``planner_node ready: ...``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
@@ -41,25 +40,19 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
-import rclpy.executors
 import torch
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    InvalidTopicNameException,
-)
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, is_shutdown_error, run_node
 from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, default_dynamics_checkpoint
 from nerfdyn_model.world_model import WorldModel
 from nerfdyn_perception.calibration import (
@@ -171,10 +164,6 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
-class StartupError(RuntimeError):
-    """A configuration problem the node cannot run with (bad parameter, checkpoint, task, table or calibration)."""
-
-
 def default_task_path() -> Path:
     """The packaged task: share/nerfdyn_planner/config/tasks/two_box_sorting.yaml (or the source tree's)."""
     candidates = []
@@ -258,9 +247,10 @@ class PlannerNode(Node):
                                 warn=self.get_logger().warn,
                                 reason=f'waiting for the calibration file {self.calibration_path}')
 
-        self._cmd_pub = self.create_publisher(PoseStamped, CMD_TOPIC, RELIABLE_QOS)
-        self._plan_pub = self.create_publisher(PathMsg, PLAN_TOPIC, LATCHED_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        # guarded: the worker thread or a callback still running while rclpy shuts down publishes nothing
+        self._cmd_pub = guarded_publisher(self, PoseStamped, CMD_TOPIC, RELIABLE_QOS)
+        self._plan_pub = guarded_publisher(self, PathMsg, PLAN_TOPIC, LATCHED_QOS)
+        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
         self.pusher_pose_topic = p['pusher_pose_topic']
         try:
             self.create_subscription(PoseStamped, self.pusher_pose_topic, self._on_pusher_pose, RELIABLE_QOS)
@@ -366,6 +356,14 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ the worker thread
     def _work(self) -> None:
+        try:
+            self._work_loop()
+        except Exception as exc:
+            if not is_shutdown_error(exc, self.context):
+                raise
+            # rclpy went down under a cycle that was finishing (a stop, not a failure): the worker just ends
+
+    def _work_loop(self) -> None:
         while not self.loop.stopped:
             job = self.loop.next_job(WORKER_POLL_S)
             if job is None:
@@ -423,31 +421,10 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point; ``args`` is a full argv (program name first), default ``sys.argv``."""
-    argv = sys.argv if args is None else args
-    params = '\n'.join(f'  {name} (default {default!r}): {doc}' for name, (default, doc, _) in PARAMETERS.items())
-    parser = argparse.ArgumentParser(
-        prog='planner_node', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=f'LS-RRT + MPC on the synchronized camera images and object labels: pusher commands on '
-                    f'{CMD_TOPIC},\nplans on {PLAN_TOPIC}, status on /diagnostics, service ~/enable '
-                    '(std_srvs/SetBool).',
-        epilog=f'ROS parameters (set with --ros-args -p name:=value):\n{params}')
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and a clear error for stray arguments
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except (StartupError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        print(f'planner_node: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(PlannerNode, prog='planner_node', parameters=PARAMETERS, argv=args,
+                    description=f'LS-RRT + MPC on the synchronized camera images and object labels: pusher commands '
+                                f'on {CMD_TOPIC},\nplans on {PLAN_TOPIC}, status on /diagnostics, service ~/enable '
+                                '(std_srvs/SetBool).')
 
 
 if __name__ == '__main__':

@@ -15,17 +15,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
-import rclpy.executors
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from nerfdyn_common.node_runner import guarded_publisher, run_node
 from nerfdyn_sim import messages as m
 from nerfdyn_sim.calibration import default_calibration_path, write_calibration
 from nerfdyn_sim.cameras import RigConfig
@@ -51,6 +49,22 @@ def load_layout(path: str) -> dict:
 
 def _int_range(lo: int, hi: int) -> list[IntegerRange]:
     return [IntegerRange(from_value=lo, to_value=hi, step=1)]
+
+
+# name: (default, description, descriptor constraints); all read-only (muted_cameras, below, is not)
+PARAMETERS: dict[str, tuple] = {
+    'rate_hz': (10.0, 'camera frame rate (Hz)',
+                dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=120.0)])),
+    'image_width': (64, 'image width (pixels)', dict(integer_range=_int_range(8, 4096))),
+    'image_height': (64, 'image height (pixels)', dict(integer_range=_int_range(8, 4096))),
+    'num_objects': (4, 'boxes in the scene besides the pusher', dict(integer_range=_int_range(0, MAX_OBJECTS))),
+    'seed': (0, 'scene seed; /sim/reset k uses seed + k', {}),
+    'show_panda': (False, 'render the Franka Panda holding the pusher (about 20 ms per view)', {}),
+    'publish_ground_truth': (True, 'publish /sim/object_poses and /sim/pusher_pose', {}),
+    'calibration_path': ('', 'where to write the calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml)', {}),
+    'scene_path': ('', "YAML whose 'initial' section (a planner task file) or whole content is the scene layout to "
+                       "build instead of a random one; /sim/reset rebuilds it", {}),
+}
 
 
 class SimNode(Node):
@@ -80,8 +94,9 @@ class SimNode(Node):
                 continue
             qos = qos_profile(topic.qos)
             msg_class = rclpy_message_class(topic.msgtype)
-            self._cell_publishers[topic.name] = self.create_publisher(msg_class, topic.name, qos)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+            # guarded: a frame still being published while rclpy shuts down sends nothing (and raises nothing)
+            self._cell_publishers[topic.name] = guarded_publisher(self, msg_class, topic.name, qos)
+        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
         self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command, RELIABLE_QOS)
         self.create_service(Trigger, '/sim/reset', self._on_reset)
 
@@ -96,23 +111,8 @@ class SimNode(Node):
             f'{"shown" if p["show_panda"] else "hidden"}; calibration written to {self.calibration_path}')
 
     def _declare_parameters(self) -> dict:
-        specs = {
-            'rate_hz': (10.0, 'camera frame rate (Hz)',
-                        dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=120.0)])),
-            'image_width': (64, 'image width (pixels)', dict(integer_range=_int_range(8, 4096))),
-            'image_height': (64, 'image height (pixels)', dict(integer_range=_int_range(8, 4096))),
-            'num_objects': (4, 'boxes in the scene besides the pusher',
-                            dict(integer_range=_int_range(0, MAX_OBJECTS))),
-            'seed': (0, 'scene seed; /sim/reset k uses seed + k', {}),
-            'show_panda': (False, 'render the Franka Panda holding the pusher (about 20 ms per view)', {}),
-            'publish_ground_truth': (True, 'publish /sim/object_poses and /sim/pusher_pose', {}),
-            'calibration_path': ('', 'where to write the calibration YAML '
-                                     '(default $ROS_HOME/nerfdyn/calibration.yaml)', {}),
-            'scene_path': ('', "YAML whose 'initial' section (a planner task file) or whole content is the scene "
-                               "layout to build instead of a random one; /sim/reset rebuilds it", {}),
-        }
         values = {}
-        for name, (default, doc, extra) in specs.items():
+        for name, (default, doc, extra) in PARAMETERS.items():
             desc = ParameterDescriptor(description=doc, read_only=True, **extra)
             values[name] = self.declare_parameter(name, default, desc).value
         # Declared by type and then set to [] (an empty list literal would be typed as a byte array).
@@ -212,22 +212,13 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except (InvalidParameterValueException, ValueError, OSError, yaml.YAMLError) as exc:
-        print(f'sim_node: bad parameter: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    """Entry point; ``args`` is a full argv (program name first), default ``sys.argv``."""
+    # A bad scene or calibration path fails in yaml, the scene builder or the file system: exit 2 as well.
+    return run_node(SimNode, prog='sim_node', parameters=PARAMETERS, argv=args,
+                    startup_errors=(ValueError, OSError, yaml.YAMLError),
+                    description='The pybullet cell: /camN/image_raw and /camN/camera_info, ground truth on /sim/*, '
+                                'pusher commands from\n/pusher/cmd_pose, /sim/reset; fault injection with the '
+                                'run-time parameter muted_cameras.')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,166 @@
+"""One ``main()`` for every nerfdyn node, with a clean stop; publishers that stay quiet once rclpy stops.
+
+``run_node`` is the whole entry point of a node: ``--help`` (the node's ROS parameters in the epilog) and a
+clear error for stray arguments, ``rclpy.init``, the node, ``rclpy.spin`` and the clean-up. It returns
+
+* 0 when the node is stopped — by SIGINT (Ctrl-C, or SIGINT to its process group as ``ros2 launch`` and
+  nerfdyn's launcher send it), by SIGTERM, or by a shutdown from elsewhere (``ExternalShutdownException``) —
+  during start-up or while spinning, with no traceback. Signals that arrive while the node stops are
+  ignored (under ``ros2 launch`` a terminal's Ctrl-C sends SIGINT twice, the terminal's and launch's): the
+  clean-up (``destroy_node``; planner_node joins its worker there) is bounded and runs to its end;
+* 2 with one line ``<prog>: <reason>`` on stderr when the node cannot start (``StartupError``, an invalid
+  parameter value or type, or one of the node's own ``startup_errors``);
+* anything else is a bug: it ends with its traceback.
+
+How: rclpy's signal handler shuts the context down and then calls the Python handler that was installed
+before ``rclpy.init``. Ours (``StopSignals``) raises ``KeyboardInterrupt`` once, to cut a start-up or a long
+callback short, and ignores every later signal.
+
+``GuardedPublisher``: the context goes down (from rclpy's signal handler) while a timer or subscription
+callback, or a worker thread, may be about to publish; that publish raises ``RCLError: Failed to publish:
+publisher's context is invalid``. A guarded publisher sends nothing once the context is down, and swallows
+that error (and ``InvalidHandle``, a publisher already destroyed) only then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle, InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.signals import uninstall_signal_handlers
+from rclpy.utilities import get_default_context, remove_ros_args
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# What rclpy raises when it is used while (or after) its context goes down, or on a destroyed entity.
+SHUTDOWN_ERRORS: tuple[type[Exception], ...] = (_rclpy.RCLError, InvalidHandle)
+
+
+class StartupError(RuntimeError):
+    """A configuration problem a node cannot run with (bad parameter, checkpoint, task, table or calibration)."""
+
+
+STARTUP_ERRORS: tuple[type[Exception], ...] = (StartupError, InvalidParameterValueException,
+                                               InvalidParameterTypeException)
+
+
+def is_shutdown_error(exc: BaseException, context: Context | None = None) -> bool:
+    """True for an rclpy error raised because ``context`` (default: the global one) is shut down."""
+    return isinstance(exc, SHUTDOWN_ERRORS) and not (context or get_default_context()).ok()
+
+
+class GuardedPublisher:
+    """A publisher that sends nothing, and raises nothing, once its node's context is shut down."""
+
+    def __init__(self, node: Node, publisher: Publisher) -> None:
+        self.publisher = publisher
+        self._context = node.context
+
+    def publish(self, msg: Any) -> bool:
+        """Publish ``msg`` (a message or CDR bytes); False, nothing sent, when the context is shut down."""
+        if not self._context.ok():
+            return False
+        try:
+            self.publisher.publish(msg)
+        except SHUTDOWN_ERRORS:
+            if self._context.ok():   # a real failure, not the shutdown race
+                raise
+            return False
+        return True
+
+    def __getattr__(self, name: str) -> Any:   # topic_name, get_subscription_count, ...
+        return getattr(self.publisher, name)
+
+
+def guarded_publisher(node: Node, msg_type: Any, topic: str, qos: Any, **kwargs: Any) -> GuardedPublisher:
+    """``node.create_publisher(...)`` wrapped in a ``GuardedPublisher``."""
+    return GuardedPublisher(node, node.create_publisher(msg_type, topic, qos, **kwargs))
+
+
+class StopSignals:
+    """SIGINT and SIGTERM while active: the first raises ``KeyboardInterrupt``, every later one is ignored.
+
+    A context manager for the main thread (elsewhere Python cannot set handlers and it does nothing); the
+    previous handlers come back on exit. Set ``stopping`` to ignore signals from then on without the
+    ``KeyboardInterrupt`` (the clean-up has begun). ``received`` lists the signals seen, in order.
+    """
+
+    def __init__(self) -> None:
+        self.stopping = False
+        self.received: list[int] = []
+        self._previous: dict[int, Any] = {}
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        self.received.append(signum)
+        if not self.stopping:
+            self.stopping = True
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self) for s in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous = {}
+
+
+def parse_node_arguments(prog: str, description: str, parameters: Mapping[str, tuple], argv: Sequence[str]) -> None:
+    """``--help`` (listing ``parameters``: name → (default, description, ...)) and an error for stray arguments."""
+    params = '\n'.join(f'  {name} (default {spec[0]!r}): {spec[1]}' for name, spec in parameters.items())
+    parser = argparse.ArgumentParser(prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     description=description,
+                                     epilog=f'ROS parameters (set with --ros-args -p name:=value):\n{params}')
+    parser.parse_args(remove_ros_args(list(argv))[1:])
+
+
+def run_node(factory: Callable[[], Node], *, prog: str, description: str,
+             parameters: Mapping[str, tuple] | None = None, argv: Sequence[str] | None = None,
+             startup_errors: tuple[type[Exception], ...] = ()) -> int:
+    """Run the node ``factory()`` builds until it is stopped; the exit code (see the module docstring).
+
+    ``argv``: a full argv, program name first (default ``sys.argv``); ``--ros-args ...`` goes to rclpy.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    parse_node_arguments(prog, description, parameters or {}, argv)
+    node: Node | None = None
+    with StopSignals() as stop:
+        try:
+            rclpy.init(args=argv)
+            try:
+                node = factory()
+            except (*STARTUP_ERRORS, *startup_errors) as exc:
+                print(f'{prog}: {exc}', file=sys.stderr)
+                return 2
+            rclpy.spin(node, SingleThreadedExecutor())
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass   # stopped
+        except SHUTDOWN_ERRORS as exc:
+            if not is_shutdown_error(exc):
+                raise
+            # an rclpy call raced the shutdown (say, the node was still starting): a stop as well
+        finally:
+            stop.stopping = True   # from here on a signal changes nothing: the clean-up is bounded
+            _clean_up(node)
+    return 0
+
+
+def _clean_up(node: Node | None) -> None:
+    try:
+        if node is not None:
+            node.destroy_node()
+    finally:
+        get_default_context().try_shutdown()
+        uninstall_signal_handlers()   # rclpy's; the ones before init (StopSignals) are back
