@@ -192,13 +192,14 @@ class Supervisor:
                 time.sleep(POLL_S)
             killed = self._stop_all()
         finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
             for run in self.running:
                 for t in run.threads:
                     t.join(timeout=2.0)
                 if run.log is not None:
                     run.log.close()
+            # only now: a Ctrl-C while the output threads drain must not end in a KeyboardInterrupt traceback
+            for s, handler in previous.items():
+                signal.signal(s, handler)
         if self.failures:
             self.say(f'failed: {", ".join(self.failures)}')
         return 1 if self.failures or killed else 0

@@ -14,7 +14,9 @@ clear error for stray arguments, ``rclpy.init``, the node, ``rclpy.spin`` and th
 
 How: rclpy's signal handler shuts the context down and then calls the Python handler that was installed
 before ``rclpy.init``. Ours (``StopSignals``) raises ``KeyboardInterrupt`` once, to cut a start-up or a long
-callback short, and ignores every later signal.
+callback short, and ignores every later signal — until the process is gone: Python resets its handlers to
+the default action while the interpreter tears down (DDS threads, modules), and a late SIGINT there would
+kill the node with -2, so ``run_node`` returns with both signals ignored (it is a process's ``main``).
 
 ``GuardedPublisher``: the context goes down (from rclpy's signal handler) while a timer or subscription
 callback, or a worker thread, may be about to publish; that publish raises ``RCLError: Failed to publish:
@@ -87,15 +89,27 @@ def guarded_publisher(node: Node, msg_type: Any, topic: str, qos: Any, **kwargs:
     return GuardedPublisher(node, node.create_publisher(msg_type, topic, qos, **kwargs))
 
 
+def ignore_stop_signals() -> None:
+    """SIGINT and SIGTERM ignored from now on, through the interpreter's teardown (main thread only).
+
+    For a process that has finished its clean-up: Python resets the handlers it installed to the default
+    action while it tears down (threads, modules, DDS), where a late second Ctrl-C would kill it with -2.
+    """
+    for s in STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+
+
 class StopSignals:
     """SIGINT and SIGTERM while active: the first raises ``KeyboardInterrupt``, every later one is ignored.
 
-    A context manager for the main thread (elsewhere Python cannot set handlers and it does nothing); the
-    previous handlers come back on exit. Set ``stopping`` to ignore signals from then on without the
+    A context manager for the main thread (elsewhere Python cannot set handlers and it does nothing); on exit
+    the previous handlers come back, or with ``restore=False`` both signals stay ignored (SIG_IGN, which the
+    interpreter's teardown keeps). Set ``stopping`` to ignore signals from then on without the
     ``KeyboardInterrupt`` (the clean-up has begun). ``received`` lists the signals seen, in order.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, restore: bool = True) -> None:
+        self.restore = restore
         self.stopping = False
         self.received: list[int] = []
         self._previous: dict[int, Any] = {}
@@ -112,8 +126,11 @@ class StopSignals:
         return self
 
     def __exit__(self, *_exc: object) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler)
+        if self._previous and not self.restore:
+            ignore_stop_signals()
+        elif self.restore:
+            for s, handler in self._previous.items():
+                signal.signal(s, handler)
         self._previous = {}
 
 
@@ -136,7 +153,7 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
     argv = list(sys.argv if argv is None else argv)
     parse_node_arguments(prog, description, parameters or {}, argv)
     node: Node | None = None
-    with StopSignals() as stop:
+    with StopSignals(restore=False) as stop:
         try:
             rclpy.init(args=argv)
             try:
@@ -153,11 +170,12 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
             # an rclpy call raced the shutdown (say, the node was still starting): a stop as well
         finally:
             stop.stopping = True   # from here on a signal changes nothing: the clean-up is bounded
-            _clean_up(node)
+            shut_down(node)
     return 0
 
 
-def _clean_up(node: Node | None) -> None:
+def shut_down(node: Node | None) -> None:
+    """Destroy ``node`` (if any), then shut the global context down and remove rclpy's signal handlers."""
     try:
         if node is not None:
             node.destroy_node()

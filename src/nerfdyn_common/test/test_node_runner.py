@@ -6,6 +6,7 @@ launcher start nodes) in an isolated graph: own ROS_DOMAIN_ID, localhost discove
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -137,6 +138,11 @@ def test_signals_during_the_clean_up_are_ignored(toy):
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):   # a terminal's Ctrl-C twice, then launch's SIGTERM
         node.signal(sig)
         time.sleep(0.05)
+    node.wait_for('destroyed')
+    with contextlib.suppress(ProcessLookupError):   # and while the interpreter tears down
+        for _ in range(20):
+            node.signal(signal.SIGINT)
+            time.sleep(0.005)
     code, out, err = node.finish()
     assert code == 0 and 'Traceback' not in err, (code, err)
     assert 'destroyed' in out, out
@@ -189,3 +195,14 @@ def test_stop_signals_raise_once_then_ignore():
         signal.raise_signal(signal.SIGINT)
         assert stop.received == [signal.SIGINT, signal.SIGTERM, signal.SIGINT]
     assert signal.getsignal(signal.SIGINT) is previous
+
+
+def test_stop_signals_can_leave_the_signals_ignored():
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with StopSignals(restore=False):
+            pass
+        assert signal.getsignal(signal.SIGINT) == signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)

@@ -2,7 +2,8 @@
 
 Messages are written as received (serialized CDR, as ``ros2 bag record`` does), stamped with their
 receive time. SIGINT or SIGTERM closes the bag properly: every message handed to a callback is in
-it, and the bag opens in any rosbag2 reader. Per-topic counts are printed at the end.
+it, and the bag opens in any rosbag2 reader; more signals change nothing (exit code 0). Per-topic counts
+are printed at the end.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import yaml
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from nerfdyn_common.node_runner import ignore_stop_signals
 from nerfdyn_sim.bag import BagWriter
 from nerfdyn_sim.calibration import default_calibration_path
 from nerfdyn_sim.messages import TopicSpec, cell_topics
@@ -120,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    ignore_stop_signals()   # the bag is closed: a late Ctrl-C must not kill the process while it exits
     total = sum(bag.counts.values())
     print(f'record: closed {args.out}: {total} messages')
     width = max(len(t) for t in bag.counts)

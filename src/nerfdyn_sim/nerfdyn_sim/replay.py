@@ -2,7 +2,8 @@
 
 Messages go out as recorded (serialized CDR), with their original header stamps, on QoS matching
 the live graph: images and camera_info best effort, the scene latched, everything else reliable.
-A damaged bag is replayed up to the damage, with a warning.
+A damaged bag is replayed up to the damage, with a warning. SIGINT or SIGTERM (a second one changes
+nothing) ends it with exit code 0 and the per-topic counts.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import rclpy
 import rclpy.executors
 from rclpy.node import Node
 
+from nerfdyn_common.node_runner import StopSignals, guarded_publisher, shut_down
 from nerfdyn_sim import messages as m
 from nerfdyn_sim.dataset import iter_messages, list_topics
 from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
@@ -33,7 +35,7 @@ class Replayer(Node):
     def __init__(self, topics: list[str] | None) -> None:
         super().__init__('nerfdyn_replay')
         self._topics = set(topics) if topics else None
-        self._pubs = {}
+        self._pubs: dict = {}
         self.counts: dict[str, int] = {}
 
     def publisher_for(self, topic: str, msgtype: str):
@@ -42,8 +44,9 @@ class Replayer(Node):
             return None
         pub = self._pubs.get(topic)
         if pub is None:
-            pub = self._pubs[topic] = self.create_publisher(rclpy_message_class(msgtype), topic,
-                                                            qos_for(topic, msgtype))
+            # guarded: a message going out while rclpy shuts down (SIGTERM) is dropped, not an error
+            pub = self._pubs[topic] = guarded_publisher(self, rclpy_message_class(msgtype), topic,
+                                                        qos_for(topic, msgtype))
             self.counts[topic] = 0
         return pub
 
@@ -52,8 +55,7 @@ class Replayer(Node):
 
     def publish(self, topic: str, msgtype: str, data: bytes) -> None:
         pub = self.publisher_for(topic, msgtype)
-        if pub is not None:
-            pub.publish(data)
+        if pub is not None and pub.publish(data):
             self.counts[topic] += 1
 
 
@@ -93,15 +95,25 @@ def main(argv: list[str] | None = None) -> int:
     if not bag.exists():
         print(f'replay: {bag} does not exist', file=sys.stderr)
         return 2
-    rclpy.init(args=ros_args)
-    node = Replayer(args.topics)
-    executor = rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
+    # The first signal ends the replay (KeyboardInterrupt); later ones are ignored, to the end of the process.
+    with StopSignals(restore=False) as stop:
+        return _replay(args, bag, ros_args, stop)
+
+
+def _replay(args: argparse.Namespace, bag: Path, ros_args: list[str], stop: StopSignals) -> int:
+    node: Replayer | None = None
     rc = 0
     try:
+        rclpy.init(args=ros_args)
+        node = Replayer(args.topics)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
         # Create every publisher first so subscribers can discover them before the first message.
-        for topic, msgtype in list_topics(bag).items():
+        topics = list_topics(bag)
+        for topic, msgtype in topics.items():
             node.publisher_for(topic, msgtype)
+        print(f'replay: playing {bag} ({len(topics)} topics, rate {args.rate:g}{", looped" if args.loop else ""})',
+              flush=True)
         start = time.monotonic()
         while time.monotonic() < start + args.wait_for_subscriber and not node.has_subscribers():
             executor.spin_once(timeout_sec=0.05)
@@ -119,11 +131,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f'replay: {exc}', file=sys.stderr)
         rc = 1
     finally:
-        print('replay: published ' + ', '.join(f'{t}: {n}' for t, n in node.counts.items()))
-        executor.remove_node(node)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        stop.stopping = True
+        if node is not None:
+            print('replay: published ' + ', '.join(f'{t}: {n}' for t, n in node.counts.items()))
+        shut_down(node)
     return rc
 
 
