@@ -116,6 +116,49 @@ def test_rejected_commands_are_counted_and_never_executed(ros_graph, graph_clien
     assert diag[-1].status[0].level == DiagnosticStatus.WARN
 
 
+def test_a_flood_of_small_steps_is_held_to_the_speed_limit(ros_graph, graph_client):
+    """500 valid 0.1 mm steps as fast as they can be sent: every one is judged and counted (none lost),
+    and the pusher never moves faster than max_speed (plus the one free step after a pause)."""
+    max_speed = 0.02
+    _start_sim(ros_graph, 'seed:=4', f'max_speed:={max_speed}', 'max_command_rate_hz:=50.0')
+    node = graph_client.node
+    pusher, diag = [], []
+    node.create_subscription(PoseStamped, '/sim/pusher_pose', pusher.append, RELIABLE)
+    node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, RELIABLE)
+    cmd_pub = node.create_publisher(PoseStamped, '/pusher/cmd_pose', QoSProfile(depth=1000,
+                                    reliability=ReliabilityPolicy.RELIABLE))
+    graph_client.spin_until(lambda: pusher and cmd_pub.get_subscription_count() > 0, 15, 'sim_node')
+    start = pusher[-1].pose.position
+    direction = -1.0 if start.x > 0 else 1.0
+    first = len(pusher)
+    for i in range(1, 501):
+        msg = PoseStamped()
+        msg.header.frame_id = 'world'
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = start.x + direction * 1e-4 * i, start.y, 0.045
+        msg.pose.orientation.w = 1.0
+        cmd_pub.publish(msg)
+        if i % 50 == 0:
+            graph_client.spin_for(0.01)
+
+    def counts():
+        return {kv.key: int(kv.value) for kv in diag[-1].status[0].values if kv.value.isdigit()} if diag else {}
+
+    judged = ('accepted', 'too_fast', 'too_frequent', 'step_too_long')
+    graph_client.spin_until(lambda: sum(counts().get(k, 0) for k in judged) == 500, 20, 'all 500 commands judged')
+    graph_client.spin_for(1.5)
+    c = counts()
+    assert c['too_fast'] + c['too_frequent'] > 0 and c['accepted'] >= 1, c
+    poses = pusher[first:]
+    t = np.array([p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses])
+    x = np.array([p.pose.position.x for p in poses])
+    assert len(t) >= 5
+    # over the whole flood and between any two frames: at most max_speed · Δt plus the free first step
+    for i in range(len(t)):
+        for j in range(i + 1, len(t)):
+            assert abs(x[j] - x[i]) <= max_speed * (t[j] - t[i]) + 1e-4 + 2e-3, (i, j, x[j] - x[i], t[j] - t[i])
+
+
 def test_reset_service_samples_a_new_scene(ros_graph, graph_client):
     _start_sim(ros_graph, 'seed:=3', 'num_objects:=2')
     node = graph_client.node

@@ -63,6 +63,8 @@ planner_node:
     replan_threshold: 0.025                # m
     max_replans: 20
     max_observation_age_s: 5.0
+    max_speed: 0.2                         # m/s: a faster command is held (the cell rejects > 0.25 m/s)
+    max_command_rate_hz: 20.0
     command_settle_s: 0.4                  # raise it if the robot takes longer to reach a target
     observation_timeout_s: 2.0
     pusher_tolerance: 0.005                # m

@@ -31,6 +31,8 @@ planner_node:
     max_replans: 20                        # plans per task before giving up (state waiting: no plan found)
     # timing
     max_observation_age_s: 5.0             # no command from an older observation (a cycle takes 0.5-2 s here)
+    max_speed: 0.2                         # m/s: a faster command is held (the cell rejects > 0.25 m/s)
+    max_command_rate_hz: 20.0
     command_settle_s: 0.4                  # observations stamped earlier after a command are dropped
     observation_timeout_s: 2.0             # pause when no complete observation came for this long
     pusher_tolerance: 0.005                # m: settled pusher this far from its command -> re-anchor, replan

@@ -49,6 +49,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     from nerfdyn_perception.masks import Masker, load_object_table
     from nerfdyn_planner.mpc import MPCConfig
     from nerfdyn_planner.rrt import RRTConfig
+    from nerfdyn_planner.safety import EnvelopeConfig
     from nerfdyn_planner.session import PlanningSession
     from nerfdyn_planner.tasks import random_task
     from nerfdyn_sim.cameras import RigConfig
@@ -61,8 +62,9 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
                     seed=seed, batch=args.batch, **_given(args, *RRT_OPTIONS))
     clock = {'now': 0.0}
     mpc = MPCConfig(max_replans=args.max_replans, **_given(args, *MPC_OPTIONS))
-    session = PlanningSession(model, task, masker.table.names, rrt, mpc, clock=lambda: clock['now'],
-                              **_given(args, *SESSION_OPTIONS))
+    # the in-process cell executes each command before the next is computed: no speed limit to keep
+    session = PlanningSession(model, task, masker.table.names, rrt, mpc, EnvelopeConfig(limit_speed=False),
+                              clock=lambda: clock['now'], **_given(args, *SESSION_OPTIONS))
     t0 = time.monotonic()
     pushes, status, reason = 0, 'timeout', None
     trace: list[dict] = []

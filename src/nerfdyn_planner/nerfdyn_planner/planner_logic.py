@@ -135,7 +135,8 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
 
     Keys: max_samples, max_seconds, rrt_batch, seed, steer, contact_tolerance, push_rollouts, push_rollout_steps,
     shortcut, replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height,
-    max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance. Raises
+    max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance (and optionally
+    max_speed, max_command_rate_hz). Raises
     ``ValueError`` naming the parameter at fault.
     The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
     """
@@ -143,10 +144,12 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     try:
         envelope = EnvelopeConfig(workspace_min=lo, workspace_max=hi, margin=float(values['workspace_margin']),
                                   push_height=float(values['push_height']), max_step=float(values['max_step']),
-                                  max_observation_age_s=float(values['max_observation_age_s']))
+                                  max_observation_age_s=float(values['max_observation_age_s']),
+                                  max_speed=float(values.get('max_speed', EnvelopeConfig.max_speed)),
+                                  max_rate_hz=float(values.get('max_command_rate_hz', EnvelopeConfig.max_rate_hz)))
     except ValueError as exc:
         raise ValueError(f'safety envelope parameters (workspace_min, workspace_max, workspace_margin, push_height, '
-                         f'max_step, max_observation_age_s): {exc}') from None
+                         f'max_step, max_observation_age_s, max_speed, max_command_rate_hz): {exc}') from None
     try:
         rrt = RRTConfig(max_samples=int(values['max_samples']), max_seconds=float(values['max_seconds']),
                         batch=int(values['rrt_batch']), step=float(values['max_step']), workspace_min=lo,

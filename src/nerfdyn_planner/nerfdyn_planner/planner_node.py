@@ -156,6 +156,9 @@ PARAMETERS: dict[str, tuple] = {
     'max_step': (0.0195, 'safety envelope: longest move (m) between commands; also the LS-RRT step. Below the '
                          "cell's 2 cm so that a step from a measured pose is never over 2 cm from the cell's last "
                          'target', _floats(1e-4, 0.02)),
+    'max_speed': (0.2, 'safety envelope: fastest commanded pusher motion (m/s); a command that would go faster '
+                       "is held until it may go. Below the cell's 0.25 m/s limit", _floats(1e-3, 2.0)),
+    'max_command_rate_hz': (20.0, 'safety envelope: most pusher commands per second', _floats(0.1, 1000.0)),
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
     'num_threads': (0, 'torch CPU threads (0 = torch default)', _ints(0, 256)),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports (and one at every state change)',

@@ -2,7 +2,9 @@
 
 A command is accepted only if it is three finite numbers in the world frame, inside the (optionally
 shrunk) workspace footprint, at the push height, at most one step (2 cm) from the last accepted
-command, and computed from an observation that is neither missing nor stale. The geometric part is
+command, within the pusher's speed and command-rate limits (``admit`` holds a command that comes too
+soon until it may go, at most one step's time), and computed from an observation that is neither
+missing nor stale. The geometric part is
 ``nerfdyn_sim.commands.validate_command``, the same function the simulator runs on every command it
 receives, so the planner never publishes a command the simulator would reject for geometry.
 
@@ -12,10 +14,13 @@ Pure module: numpy and ``nerfdyn_sim.commands`` (numpy only) — no rclpy, no py
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from nerfdyn_common.speed_limits import SPEED_REASONS, TOO_FAST, TOO_FREQUENT, SpeedLimiter, SpeedLimits
 from nerfdyn_sim.commands import (
     NON_FINITE,
     OFF_PUSH_HEIGHT,
@@ -32,7 +37,8 @@ NO_REFERENCE = 'no_reference'              # neither an accepted command nor a m
 NO_OBSERVATION = 'no_observation'          # the command was not computed from any observation
 STALE_OBSERVATION = 'stale_observation'    # the observation is older than max_observation_age_s
 FUTURE_OBSERVATION = 'future_observation'  # stamped ahead of "now" by more than the clock skew allowed
-ENVELOPE_REASONS = (*REJECTION_REASONS, NO_REFERENCE, NO_OBSERVATION, STALE_OBSERVATION, FUTURE_OBSERVATION)
+ENVELOPE_REASONS = (*REJECTION_REASONS, *SPEED_REASONS, NO_REFERENCE, NO_OBSERVATION, STALE_OBSERVATION,
+                    FUTURE_OBSERVATION)
 
 __all__ = [
     'ENVELOPE_REASONS',
@@ -44,6 +50,8 @@ __all__ = [
     'OUTSIDE_WORKSPACE',
     'STALE_OBSERVATION',
     'TOO_FAR',
+    'TOO_FAST',
+    'TOO_FREQUENT',
     'WRONG_FRAME',
     'EnvelopeConfig',
     'EnvelopeCounter',
@@ -69,6 +77,11 @@ class EnvelopeConfig:
         max_clock_skew_s: how far an observation stamp may lie in the future of "now" (>= 0)
             before the two clocks are taken to disagree (then no age check is meaningful).
         frame_id: the only frame commands may be expressed in.
+        max_speed: fastest pusher motion (m/s) the commands may ask for; below the simulator's (and a
+            real cell driver's) 0.25 m/s, so its own limit never rejects what the planner sends.
+        max_rate_hz: most commands per second.
+        limit_speed: False turns the two limits above off, for a cell that executes each command before
+            the next is computed (plan_benchmark's in-process simulator).
         step_tolerance: float slack on max_step, so that an exact 2 cm step is accepted; far below
             the 1e-6 m the simulator allows, so the envelope is never looser than the simulator.
     """
@@ -83,6 +96,9 @@ class EnvelopeConfig:
     max_clock_skew_s: float = 0.1
     frame_id: str = 'world'
     step_tolerance: float = 1e-9
+    max_speed: float = 0.2
+    max_rate_hz: float = 20.0
+    limit_speed: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -114,6 +130,13 @@ class EnvelopeConfig:
                                  f'({lo}..{hi})')
         if not isinstance(self.frame_id, str) or not self.frame_id:
             raise ValueError(f'EnvelopeConfig.frame_id must be a non-empty string, got {self.frame_id!r}')
+        try:
+            self.speed_limits()
+        except ValueError as exc:
+            raise ValueError(f'EnvelopeConfig: {exc}') from None
+
+    def speed_limits(self) -> SpeedLimits:
+        return SpeedLimits(max_speed=self.max_speed, max_rate_hz=self.max_rate_hz)
 
     @property
     def inner_min(self) -> np.ndarray:
@@ -164,12 +187,19 @@ class SafetyEnvelope:
             publish(cmd)
             env.accept(cmd)
 
-    ``admit`` does the last three lines' check-and-accept in one call.
+    ``admit`` does the last three lines' check-and-accept in one call, and holds a command that would
+    outrun the speed limits until it may go. Speed is measured on ``clock`` (monotonic seconds), not on
+    the observation clock, which may be a replayed bag's.
     """
 
-    def __init__(self, config: EnvelopeConfig | None = None) -> None:
+    def __init__(self, config: EnvelopeConfig | None = None, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.config = config or EnvelopeConfig()
         self.config.validate()   # a config built with object.__setattr__ tricks still gets checked
+        self.speed = SpeedLimiter(self.config.speed_limits())
+        self._clock, self._sleep = clock, sleep
+        self.held = 0                                  # commands held back for the speed limits
+        self.held_seconds = 0.0
         self._limits = self.config.limits()
         self._lo = self.config.inner_min
         self._hi = self.config.inner_max
@@ -210,8 +240,10 @@ class SafetyEnvelope:
         """Forget the reference (new scene or re-homed pusher); optionally zero the counters."""
         self._accepted = None
         self._measured = None
+        self.speed.reset()
         if clear_counts:
             self.counter = EnvelopeCounter()
+            self.held, self.held_seconds = 0, 0.0
 
     # ------------------------------------------------------------------ checks
     def check(self, position, now_s, observation_stamp_s, frame_id='world') -> str | None:
@@ -221,8 +253,8 @@ class SafetyEnvelope:
         position not 3 finite numbers (NON_FINITE), ``frame_id`` (WRONG_FRAME), times not finite
         (NON_FINITE), no observation (NO_OBSERVATION), observation age (STALE_OBSERVATION /
         FUTURE_OBSERVATION), no reference (NO_REFERENCE), then the simulator's geometric checks
-        (OUTSIDE_WORKSPACE, OFF_PUSH_HEIGHT, TOO_FAR). The outcome is counted; the reference is
-        not changed (see ``accept``/``admit``).
+        (OUTSIDE_WORKSPACE, OFF_PUSH_HEIGHT, TOO_FAR), then the speed limits (TOO_FAST, TOO_FREQUENT).
+        The outcome is counted; the reference is not changed (see ``accept``/``admit``).
 
         Args:
             position: (3,) commanded pusher center (x, y, z), meters, world frame.
@@ -236,10 +268,19 @@ class SafetyEnvelope:
         return reason
 
     def admit(self, position, now_s, observation_stamp_s, frame_id='world') -> str | None:
-        """``check`` and, if it passes, ``accept``: the single call in front of a publisher."""
+        """``check`` and, if it passes, ``accept``: the single call in front of a publisher. A command
+        that passes everything but the speed limits is held (slept on, counted in ``held``) until it
+        may go; the wait is at most one step's time at ``max_speed``."""
+        if self._reason(position, now_s, observation_stamp_s, frame_id) in SPEED_REASONS:
+            wait = self.speed.wait_s(position, self._clock())
+            self._sleep(wait)
+            self.held += 1
+            self.held_seconds += wait
+            now_s = float(now_s) + wait
         reason = self.check(position, now_s, observation_stamp_s, frame_id)
         if reason is None:
             self.accept(position)
+            self.speed.accept(position, self._clock())
         return reason
 
     def _reason(self, position, now_s, observation_stamp_s, frame_id) -> str | None:
@@ -262,7 +303,10 @@ class SafetyEnvelope:
         ref = self.reference
         if ref is None:
             return NO_REFERENCE
-        return validate_command(p, ref, self._limits)
+        reason = validate_command(p, ref, self._limits)
+        if reason is None and self.config.limit_speed:
+            reason = self.speed.check(p, self._clock())
+        return reason
 
     # ------------------------------------------------------------------ command shaping
     def clamp_step(self, target_xy) -> np.ndarray:
@@ -299,8 +343,9 @@ class SafetyEnvelope:
         return np.array([xy[0], xy[1], self.config.push_height], dtype=np.float64)
 
     def summary(self) -> dict[str, int]:
-        """Counts for /diagnostics: 'accepted', 'rejected' (total) and one entry per ENVELOPE_REASONS."""
-        return self.counter.summary()
+        """Counts for /diagnostics: 'accepted', 'rejected' (total), one entry per ENVELOPE_REASONS and
+        'held_for_speed' (commands the speed limits delayed, not rejected)."""
+        return {**self.counter.summary(), 'held_for_speed': self.held}
 
 
 def _as_vector(value, n: int) -> np.ndarray | None:

@@ -33,8 +33,25 @@ FRESH = NOW - 0.1
 ORIGIN = np.array([0.0, 0.0, H])
 
 
-def envelope(reference=ORIGIN, **config) -> SafetyEnvelope:
-    env = SafetyEnvelope(EnvelopeConfig(**config))
+class SteppingClock:
+    """A fake monotonic clock that moves ``step`` seconds on at every reading (1 s: the geometric
+    tests never meet the speed limits); ``sleep`` moves it on too, and is recorded."""
+
+    def __init__(self, step: float = 1.0) -> None:
+        self.now, self.step, self.slept = 0.0, step, []
+
+    def __call__(self) -> float:
+        self.now += self.step
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.slept.append(seconds)
+        self.now += seconds
+
+
+def envelope(reference=ORIGIN, clock: SteppingClock | None = None, **config) -> SafetyEnvelope:
+    clock = clock or SteppingClock()
+    env = SafetyEnvelope(EnvelopeConfig(**config), clock=clock, sleep=clock.sleep)
     if reference is not None:
         assert env.set_reference(reference)
     return env
@@ -276,7 +293,8 @@ def test_walking_in_steps():
 
 # ---------------------------------------------------------------------------------------------- counting
 def test_summary_counts_every_reason():
-    env = envelope(reference=None)
+    clock = SteppingClock()
+    env = envelope(reference=None, clock=clock)
     env.check(ORIGIN, NOW, FRESH)                      # no reference
     env.set_reference(ORIGIN)
     env.check([math.nan, 0, H], NOW, FRESH)            # non finite
@@ -290,9 +308,14 @@ def test_summary_counts_every_reason():
     env.check(ORIGIN, NOW, NOW + 3)                    # future
     env.admit([0.01, 0, H], NOW, FRESH)                # accepted
     env.check([0.02, 0, H], NOW, FRESH)                # accepted
+    clock.step = 0.0                                   # time stands still from here
+    env.admit([0.02, 0, H], NOW, FRESH)                # accepted
+    env.check([0.02, 0, H], NOW, FRESH)                # too frequent
+    clock.now += 0.06
+    env.check([0.035, 0, H], NOW, FRESH)               # too fast
     s = env.summary()
-    assert set(s) == {'accepted', 'rejected', *ENVELOPE_REASONS}
-    assert s['accepted'] == 2 and s['rejected'] == 10 and s[NON_FINITE] == 2
+    assert set(s) == {'accepted', 'rejected', 'held_for_speed', *ENVELOPE_REASONS}
+    assert s['accepted'] == 3 and s['rejected'] == 12 and s[NON_FINITE] == 2
     for r in ENVELOPE_REASONS:
         if r != NON_FINITE:
             assert s[r] == 1, r
@@ -359,7 +382,8 @@ def test_clamp_step_never_produces_a_rejected_command(seed, config):
         if rng.random() < 0.3:   # references exactly on an edge or a corner
             axis = rng.integers(2, size=rng.integers(1, 3))
             ref_xy[axis] = np.where(rng.random(len(axis)) < 0.5, lo[axis], hi[axis])
-        env = SafetyEnvelope(cfg)
+        clock = SteppingClock()
+        env = SafetyEnvelope(cfg, clock=clock, sleep=clock.sleep)
         env.set_reference([*ref_xy, H + rng.uniform(-0.005, 0.005)])
         kind = rng.random()
         if kind < 0.1:
@@ -426,3 +450,42 @@ def test_module_imports_neither_rclpy_nor_pybullet():
             " or m == 'nerfdyn_sim.cell'))\n")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == '[]', out.stdout
+
+
+# ---------------------------------------------------------------------- speed limits
+def test_speed_limits_hold_a_command_that_comes_too_soon():
+    clock = SteppingClock(step=0.0)                   # time moves only when the envelope sleeps
+    env = envelope(clock=clock, max_speed=0.1, max_rate_hz=20.0)
+    assert env.admit([0.02, 0.0, H], NOW, FRESH) is None          # the first command: no speed history
+    assert env.admit([0.04, 0.0, H], NOW, FRESH) is None          # 2 cm at 0.1 m/s: held 0.2 s
+    assert clock.slept == [pytest.approx(0.2)] and env.held == 1
+    assert env.summary()['held_for_speed'] == 1 and env.summary()['rejected'] == 0
+    assert env.check([0.04, 0.0, H], NOW, FRESH) == safety.TOO_FREQUENT     # no move, but at once
+    clock.now += 0.06
+    assert env.check([0.05, 0.0, H], NOW, FRESH) == safety.TOO_FAST         # 1 cm in 0.06 s
+    env.reset()
+    assert env.set_reference([0.04, 0.0, H]) and env.check([0.06, 0.0, H], NOW, FRESH) is None
+
+
+def test_a_flood_of_small_steps_leaves_the_envelope_at_most_at_max_speed():
+    clock = SteppingClock(step=0.0005)
+    env = envelope(clock=clock, max_speed=0.2, max_rate_hz=20.0)
+    times, xs = [], []
+    x = 0.0
+    for _ in range(200):
+        x += 0.0001
+        assert env.admit([x, 0.0, H], NOW, FRESH) is None
+        times.append(clock.now)
+        xs.append(x)
+    t, p = np.array(times), np.array(xs)
+    assert (np.diff(p) / np.diff(t) <= 0.2 + 1e-9).all() and np.diff(t).min() >= 0.05 - 1e-9
+
+
+def test_speed_limits_can_be_off_and_are_validated():
+    clock = SteppingClock(step=0.0)
+    env = envelope(clock=clock, max_speed=0.1, limit_speed=False)
+    assert env.admit([0.02, 0.0, H], NOW, FRESH) is None and env.admit([0.04, 0.0, H], NOW, FRESH) is None
+    assert clock.slept == []
+    for bad in (dict(max_speed=0.0), dict(max_rate_hz=float('inf')), dict(max_speed=-1.0)):
+        with pytest.raises(ValueError, match='EnvelopeConfig'):
+            EnvelopeConfig(**bad)

@@ -12,6 +12,7 @@ publishes neither its image nor its camera_info, as if its driver had stopped.
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,13 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from nerfdyn_common.node_runner import guarded_publisher, run_node
+from nerfdyn_common.speed_limits import (
+    DEFAULT_MAX_RATE_HZ,
+    DEFAULT_MAX_SPEED,
+    SPEED_REASONS,
+    SpeedLimiter,
+    SpeedLimits,
+)
 from nerfdyn_sim import messages as m
 from nerfdyn_sim.calibration import default_calibration_path, write_calibration
 from nerfdyn_sim.cameras import RigConfig
@@ -34,6 +42,8 @@ from nerfdyn_sim.palette import MAX_OBJECTS
 from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
 RELIABLE_QOS = qos_profile(m.RELIABLE)
+# commands are kept, not dropped, while a step executes: every one is judged and counted
+COMMAND_QUEUE_DEPTH = 1000
 MUTED_CAMERAS = 'muted_cameras'
 
 
@@ -62,6 +72,12 @@ PARAMETERS: dict[str, tuple] = {
     'show_panda': (False, 'render the Franka Panda holding the pusher (about 20 ms per view)', {}),
     'publish_ground_truth': (True, 'publish /sim/object_poses and /sim/pusher_pose', {}),
     'calibration_path': ('', 'where to write the calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml)', {}),
+    'max_speed': (DEFAULT_MAX_SPEED, 'fastest pusher motion (m/s) a command may ask for since the previous one; '
+                                     'a faster command is rejected and counted (too_fast)',
+                  dict(floating_point_range=[FloatingPointRange(from_value=0.001, to_value=2.0)])),
+    'max_command_rate_hz': (DEFAULT_MAX_RATE_HZ, 'most pusher commands per second; more are rejected and counted '
+                                                 '(too_frequent)',
+                            dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0)])),
     'scene_path': ('', "YAML whose 'initial' section (a planner task file) or whole content is the scene layout to "
                        "build instead of a random one; /sim/reset rebuilds it", {}),
 }
@@ -81,6 +97,8 @@ class SimNode(Node):
         self.resets = 0
         self.frames_published = 0
         self.counter = RejectionCounter()
+        # 10 ms of slack: DDS may deliver two commands a little closer together than they were sent
+        self.speed = SpeedLimiter(SpeedLimits(p['max_speed'], p['max_command_rate_hz'], time_slack_s=0.01))
         self.camera_names = tuple(c.name for c in self.cell.cameras)
         self._camera_topics = {name: (m.image_topic(name), m.camera_info_topic(name)) for name in self.camera_names}
         self.add_on_set_parameters_callback(self._check_muted_cameras)
@@ -97,7 +115,8 @@ class SimNode(Node):
             # guarded: a frame still being published while rclpy shuts down sends nothing (and raises nothing)
             self._cell_publishers[topic.name] = guarded_publisher(self, msg_class, topic.name, qos)
         self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
-        self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command, RELIABLE_QOS)
+        self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command,
+                                 qos_profile(m.RELIABLE, reliable_depth=COMMAND_QUEUE_DEPTH))
         self.create_service(Trigger, '/sim/reset', self._on_reset)
 
         self.calibration_path = p['calibration_path'] or str(default_calibration_path())
@@ -149,6 +168,7 @@ class SimNode(Node):
             self.cell.build(scene)
         else:
             scene = self.cell.reset(seed, self.num_objects)
+        self.speed.reset()     # the pusher was placed anew: the next command is judged by geometry alone
         self._publish(*scene_message(scene, self.get_clock().now().nanoseconds))
         names = ', '.join(o.name for o in scene.objects)
         self.get_logger().info(f'new scene (seed {seed}): {names}; pusher at {np.round(scene.pusher.position, 3)}')
@@ -168,10 +188,15 @@ class SimNode(Node):
 
     def _on_command(self, msg: PoseStamped) -> None:
         p = msg.pose.position
+        now = time.monotonic()   # speed is wall-clock speed, whatever clock the node runs on
         if msg.header.frame_id != m.WORLD_FRAME:
             result_reason = WRONG_FRAME
         else:
-            result_reason = self.cell.command_pusher((p.x, p.y, p.z)).reason
+            result_reason = self.speed.check((p.x, p.y), now)
+            if result_reason is None:
+                result_reason = self.cell.command_pusher((p.x, p.y, p.z)).reason
+            if result_reason is None:
+                self.speed.accept((p.x, p.y), now)
         self.counter.record(result_reason)
         if result_reason is not None:
             self.get_logger().warn(
@@ -199,7 +224,8 @@ class SimNode(Node):
         rejected = self.counter.total_rejected
         status.level = DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK
         status.message = f'{rejected} commands rejected' if rejected else 'all commands accepted'
-        values = {**self.counter.summary(), 'frames_published': self.frames_published, 'resets': self.resets,
+        speed = {r: self.counter.rejected.get(r, 0) for r in SPEED_REASONS}
+        values = {**self.counter.summary(), **speed, 'frames_published': self.frames_published, 'resets': self.resets,
                   MUTED_CAMERAS: ','.join(sorted(self.muted_cameras()))}
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray(status=[status])
