@@ -34,7 +34,9 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import rclpy
+from rclpy.clock import ClockChange, JumpHandle, JumpThreshold, TimeJump
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidHandle, InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -87,6 +89,22 @@ class GuardedPublisher:
 def guarded_publisher(node: Node, msg_type: Any, topic: str, qos: Any, **kwargs: Any) -> GuardedPublisher:
     """``node.create_publisher(...)`` wrapped in a ``GuardedPublisher``."""
     return GuardedPublisher(node, node.create_publisher(msg_type, topic, qos, **kwargs))
+
+
+def on_clock_jump_back(node: Node, tolerance_ns: int, callback: Callable[[int], None]) -> JumpHandle:
+    """Call ``callback(now_ns)`` whenever ``node``'s clock goes back by more than ``tolerance_ns``.
+
+    With ``use_sim_time`` that is /clock going back (a bag replayed with ``--clock`` starting over); the
+    switch from system to simulated time is not a jump. Keep the returned handle: the callback lives as long
+    as it does. It runs in the thread that moved the clock (the executor's, for /clock).
+    """
+    def post(jump: TimeJump) -> None:
+        if jump.clock_change == ClockChange.ROS_TIME_NO_CHANGE and jump.delta.nanoseconds < -tolerance_ns:
+            callback(node.get_clock().now().nanoseconds)
+
+    threshold = JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-int(tolerance_ns)),
+                              on_clock_change=False)
+    return node.get_clock().create_jump_callback(threshold, post_callback=post)
 
 
 def ignore_stop_signals() -> None:

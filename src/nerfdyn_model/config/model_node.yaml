@@ -21,5 +21,6 @@ model_node:
     render_fov_deg: 45.0                   # vertical field of view
     render_width: 128
     render_height: 128
+    time_jump_tolerance_s: 1.0   # s; stamps this much older than the newest (or /clock going back): start afresh
     diagnostics_period: 1.0
     warn_period: 5.0

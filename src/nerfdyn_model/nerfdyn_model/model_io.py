@@ -28,6 +28,7 @@ import torch
 
 from nerfdyn_perception.calibration import Calibration
 from nerfdyn_perception.image_codec import REASONS
+from nerfdyn_perception.masks import LABEL_REASONS
 from nerfdyn_perception.node_stats import ERROR, OK, WARN
 
 VIRTUAL = 'virtual'
@@ -47,7 +48,7 @@ LATENT_LABEL = 'latent'
 NO_OBJECTS = 'no_objects'      # no object has enough label pixels in any view
 NON_FINITE = 'non_finite'      # NaN / inf in the encoded latents or centers
 ENCODE_FAILED = 'encode_failed'  # any other exception while encoding or rendering
-ERROR_REASONS = (*REASONS, NO_OBJECTS, NON_FINITE, ENCODE_FAILED)
+ERROR_REASONS = (*REASONS, *LABEL_REASONS, NO_OBJECTS, NON_FINITE, ENCODE_FAILED)
 
 
 # ---------------------------------------------------------------------- cameras

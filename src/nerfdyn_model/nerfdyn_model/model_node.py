@@ -25,11 +25,14 @@ dropped, never queued) with ``WorldModel.encode_observation`` and published as:
     observations, renders, last/mean encode time (ms), the objects seen, and errors by reason.
 
 Bad input — an image in another encoding or of another size than the calibration says, a truncated
-message, an observation with no visible object, a state with NaN — is counted on /diagnostics and
-warned about (at most once per ``warn_period`` s and reason), never a crash. A bad parameter, checkpoint,
-object table or calibration stops the node at start-up with a message and exit code 2. If the
-calibration file does not exist yet (sim_node writes it at start-up), the node waits for it and then logs
-``model_node ready: ...``.
+message, a label image with values outside the object table or labels that cannot be objects (speckle;
+``nerfdyn_perception.masks.label_problem``, checked on arrival: it never reaches the encoder), an
+observation with no visible object, a state with NaN — is counted on /diagnostics and warned about (at
+most once per ``warn_period`` s and reason), never a crash. A jump back in time (stamps
+``time_jump_tolerance_s`` older than the newest seen, or /clock going back: a looped bag) restarts the
+synchronizer with one warning, counted as ``time_jumps``. A bad parameter, checkpoint, object table or
+calibration stops the node at start-up with a message and exit code 2. If the calibration file does not
+exist yet (sim_node writes it at start-up), the node waits for it and then logs ``model_node ready: ...``.
 """
 
 from __future__ import annotations
@@ -125,6 +128,9 @@ PARAMETERS: dict[str, tuple] = {
     'render_fov_deg': (DEFAULT_FOV_DEG, 'virtual camera vertical field of view, degrees', _floats(1.0, 170.0)),
     'render_width': (DEFAULT_RENDER_SIZE[0], 'render width, pixels', _ints(1, MAX_RENDER_SIDE)),
     'render_height': (DEFAULT_RENDER_SIZE[1], 'render height, pixels', _ints(1, MAX_RENDER_SIDE)),
+    'time_jump_tolerance_s': (1.0, 'header stamps this much (s) older than the newest seen, or the clock going '
+                                   'back by this much, are a jump back in time (a looped bag): the buffers start '
+                                   'afresh, counted as time_jumps', _floats(0.001, 3600.0)),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports', _floats(0.05, 60.0)),
     'warn_period': (5.0, 'at most one warning per reason in this many seconds', _floats(0.0, 3600.0)),
 }
@@ -156,6 +162,7 @@ class ModelNode(Node):
         self.labels_topic_format = p['labels_topic']
         self.min_pixels = p['min_pixels']
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
+        self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.render_enabled, self.render_every = p['render_enabled'], p['render_every']
         self._warnings = RateLimiter(p['warn_period'])
         self.spec = RenderSpec(p['render_camera'], tuple(p['render_eye']), tuple(p['render_target']),
@@ -228,7 +235,8 @@ class ModelNode(Node):
         try:
             self.observations = ObservationSubscriber(self, calibration, self.table, self._add,
                                                       labels_topic=self.labels_topic_format, slop_ns=self.slop_ns,
-                                                      on_reject=self._reject)
+                                                      on_reject=self._reject, jump_tolerance_ns=self.jump_tolerance_ns,
+                                                      on_time_jump=self._on_time_jump)
         except SubscriberError as exc:
             raise StartupError(str(exc)) from exc
         self.calibration, self.sync = calibration, self.observations.sync
@@ -262,6 +270,11 @@ class ModelNode(Node):
         self.stats.record_error(exc.reason)
         self._warn((cam.name, what, exc.reason), f'{cam.name}: dropped {what} from {topic}: {exc}; '
                                                  f'{self.stats.errors[exc.reason]} dropped for this reason so far')
+
+    def _on_time_jump(self, what: str) -> None:
+        self.gate.pending = None    # an observation from the old time line is not encoded after the jump
+        self.get_logger().warn(f'{what}: a bag started over or a clock was reset; synchronizing afresh '
+                               f'({self.sync.sync.stats.time_jumps} time jumps so far)')
 
     def _add(self, obs: MultiViewObservation | None) -> None:
         if obs is None:
@@ -327,8 +340,7 @@ class ModelNode(Node):
             level, message, values = WARN, f'waiting for calibration {self.calibration_path}', {}
         else:
             s = self.sync.sync.stats
-            extra = {'sync_matched': str(s.matched), 'sync_dropped': str(s.dropped_overflow + s.dropped_late +
-                                                                         s.dropped_stale),
+            extra = {'sync_matched': str(s.matched), 'sync_dropped': str(s.dropped), 'time_jumps': str(s.time_jumps),
                      'checkpoint': str(self.checkpoint_path), 'calibration': str(self.calibration_path),
                      'device': str(self.model.device),
                      'render_camera': self.render_cam.describe() if self.render_cam else 'off'}

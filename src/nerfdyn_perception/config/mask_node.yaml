@@ -9,3 +9,4 @@ mask_node:
     warn_period: 5.0                         # s, one warning per camera and reason at most
     check_camera_info: true
     k_tolerance: 0.001                       # px, per K element
+    time_jump_tolerance_s: 1.0               # s; stamps this much older than the newest (or /clock going back) = a jump

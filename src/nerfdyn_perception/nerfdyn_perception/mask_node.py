@@ -7,6 +7,10 @@ whose size disagrees with the calibration, are dropped with a counted, rate-limi
 camera_info is checked against the calibration (size, K, zero distortion). Status goes to /diagnostics.
 
 If the calibration file does not exist yet (sim_node writes it at start-up), the node waits for it.
+
+It keeps nothing by stamp, but reports a jump back in time (image stamps ``time_jump_tolerance_s`` older
+than the newest seen, or /clock going back: a looped bag) with one warning and ``time_jumps`` on
+/diagnostics, and labels on: the nodes downstream start afresh.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
-from nerfdyn_common.node_runner import StartupError, guarded_publisher, run_node
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, on_clock_jump_back, run_node
+from nerfdyn_common.time_jumps import JUMP, TimeJumpDetector
 from nerfdyn_perception.calibration import (
     Calibration,
     CalibrationError,
@@ -54,6 +59,9 @@ PARAMETERS: dict[str, tuple] = {
                           {'integer_range': [IntegerRange(from_value=0, to_value=15, step=1)]}),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports', _floats(0.05, 60.0)),
     'warn_period': (5.0, 'at most one warning per camera and reason in this many seconds', _floats(0.0, 3600.0)),
+    'time_jump_tolerance_s': (1.0, 'image stamps this much (s) older than the newest seen, or the clock going '
+                                   'back by this much, are a jump back in time (counted as time_jumps)',
+                              _floats(0.001, 3600.0)),
     'check_camera_info': (True, 'compare each camera_info with the calibration (size, K, distortion)', {}),
     'k_tolerance': (1e-3, 'largest accepted difference per K element between camera_info and calibration',
                     _floats(0.0, 1e6)),
@@ -71,6 +79,8 @@ class MaskNode(Node):
         self.diagnostics_period = p['diagnostics_period']
         self.check_camera_info = p['check_camera_info']
         self.k_tolerance = p['k_tolerance']
+        self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
+        self.time_jumps: TimeJumpDetector | None = None
         self._warnings = RateLimiter(p['warn_period'])
         try:
             config = MaskConfig(median_kernel=p['morphology_kernel'])
@@ -117,6 +127,8 @@ class MaskNode(Node):
                 raise StartupError(f'labels topic {topic!r} of camera {cam.name!r} is also an image topic')
             topics[cam.name] = topic
         self.calibration, self.labels_topics = calibration, topics
+        self.time_jumps = TimeJumpDetector(calibration.names, self.jump_tolerance_ns)
+        self._clock_jumps = on_clock_jump_back(self, self.jump_tolerance_ns, self._on_clock_back)
         for cam in calibration.cameras:
             self.stats[cam.name] = CameraStats()
             try:
@@ -166,9 +178,19 @@ class MaskNode(Node):
             self._warn(cam.name, exc.reason, f'{cam.name}: dropped an image from {cam.image_topic}: {exc}; '
                                              f'{st.rejected[exc.reason]} dropped for this reason so far')
             return
+        if self.time_jumps.check(cam.name, msg.stamp_ns) == JUMP:
+            self._warn_time_jump()
         labels = self.masker.labels(img.pixels, img.order)
         self._label_pubs[cam.name].publish(label_image_cdr(msg, labels))   # same header bytes as the source
         st.record_published(msg.stamp_ns, (time.perf_counter() - t0) * 1e3)
+
+    def _on_clock_back(self, now_ns: int) -> None:
+        if self.time_jumps.clock_jumped(now_ns):
+            self._warn_time_jump()
+
+    def _warn_time_jump(self) -> None:
+        self.get_logger().warn(f'{self.time_jumps.describe_last()}: a bag started over or a clock was reset '
+                               f'({self.time_jumps.jumps} time jumps so far)')
 
     def _on_camera_info(self, cam: CameraCalibration, msg: CameraInfo) -> None:
         st = self.stats[cam.name]
@@ -194,6 +216,7 @@ class MaskNode(Node):
             worst = max(s.level[0] if isinstance(s.level, bytes) else s.level for s in statuses)
             statuses.insert(0, self._status('mask_node', worst, 'ok' if worst == OK else 'see cameras', {
                 'calibration': str(self.calibration_path), 'object_table': self.table.source,
+                'time_jumps': str(self.time_jumps.jumps),
                 'morphology_kernel': str(self.masker.config.median_kernel),
                 'median_kernel_in_use': str(self.masker.config.kernel_for(cam.height, cam.width))}))
         arr = DiagnosticArray(status=statuses)

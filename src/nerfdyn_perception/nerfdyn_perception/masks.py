@@ -473,3 +473,47 @@ def circular_hue_stats(h: np.ndarray) -> tuple[float, float]:
     r = min(1.0, math.hypot(c, s))
     std = math.sqrt(-2.0 * math.log(r)) * 180.0 / (2.0 * math.pi) if r > 0 else math.inf
     return mean, std
+
+
+# ---------------------------------------------------------------------- label images from elsewhere
+# Rejection reasons of ``label_problem`` (counter keys next to image_codec's REASONS).
+LABEL_VALUES = 'label_values'     # a value that is no entry of the object table
+LABEL_SCATTER = 'label_scatter'   # labels that cannot be objects: speckle, or most of the image
+LABEL_REASONS = (LABEL_VALUES, LABEL_SCATTER)
+MIN_LABEL_COHERENCE = 0.5   # of the labelled pixels, at least this share has a 4-neighbour with the same label
+MAX_LABELLED_FRACTION = 0.75
+
+
+def label_problem(labels: np.ndarray, table: ObjectTable, min_coherence: float = MIN_LABEL_COHERENCE,
+                  max_labelled: float = MAX_LABELLED_FRACTION) -> tuple[str, str] | None:
+    """Why a (H, W) uint8 label image received from another node cannot be encoded, or None.
+
+    (reason, text): ``LABEL_VALUES`` for values outside 0..len(table.entries); ``LABEL_SCATTER`` when more
+    than ``max_labelled`` of the image is labelled, or fewer than ``min_coherence`` of the labelled pixels
+    touch a pixel of their own label (an object's mask is a blob: ~1.0 for mask_node's labels; uniform
+    noise over n labels gives about 1 - (1 - 1/(n + 1))^4, 0.3 for n = 10). A few ms at 640 x 480.
+    """
+    top = int(labels.max()) if labels.size else 0
+    n = len(table.entries)
+    if top > n:
+        bad = int(np.count_nonzero(labels > n))
+        return LABEL_VALUES, (f'{bad} pixels with labels above {n} (up to {top}); the object table {table.source} '
+                              f'has labels 1..{n}')
+    fg = labels > 0
+    count = int(np.count_nonzero(fg))
+    if count == 0:
+        return None
+    if count > max_labelled * labels.size:
+        return LABEL_SCATTER, f'{count / labels.size:.0%} of the image labelled (at most {max_labelled:.0%})'
+    same = np.zeros(labels.shape, dtype=bool)
+    h_same = labels[:, 1:] == labels[:, :-1]
+    v_same = labels[1:, :] == labels[:-1, :]
+    same[:, 1:] |= h_same
+    same[:, :-1] |= h_same
+    same[1:, :] |= v_same
+    same[:-1, :] |= v_same
+    coherence = np.count_nonzero(same & fg) / count
+    if coherence < min_coherence:
+        return LABEL_SCATTER, (f'only {coherence:.0%} of the labelled pixels touch their own label (speckle, not '
+                               f'objects; at least {min_coherence:.0%})')
+    return None

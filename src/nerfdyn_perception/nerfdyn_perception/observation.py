@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from nerfdyn_common.time_jumps import JUMP, LEFTOVER, TimeJumpDetector
 from nerfdyn_perception.calibration import Calibration
 from nerfdyn_perception.masks import ROLES, ObjectTable
 
@@ -106,6 +107,12 @@ class SyncStats:
     dropped_late: int = 0       # arrived at or before the last emitted set (output stays monotonic)
     dropped_stale: int = 0      # older than an emitted set in its stream, never to be matched
     duplicates: int = 0         # same stream, same stamp: the newer item replaced the older
+    dropped_leftover: int = 0   # in flight from before a time jump back (stamped on the old time line)
+    time_jumps: int = 0         # jumps back in time: the queues started afresh
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_overflow + self.dropped_late + self.dropped_stale + self.dropped_leftover
 
 
 class ApproximateTimeSynchronizer:
@@ -119,13 +126,18 @@ class ApproximateTimeSynchronizer:
     never delivers blocks nothing but itself (each queue holds at most ``queue_size`` items, the
     oldest dropped first). Memory: ``len(streams) * queue_size`` items.
 
+    With ``jump_tolerance_ns``, a stamp older than the newest seen by more than that is a jump back in
+    time (a bag looped, a driver restarted): the queues and the "emitted" mark start afresh, counted once
+    in ``stats.time_jumps`` (``nerfdyn_common.time_jumps``), instead of every later item being late.
+
     Usage::
 
         sync = ApproximateTimeSynchronizer(['cam0', 'cam1'], slop_ns=5_000_000, queue_size=5)
         match = sync.push('cam0', stamp_ns, item)   # Match or None
     """
 
-    def __init__(self, streams: Sequence[Hashable], slop_ns: int, queue_size: int = 5):
+    def __init__(self, streams: Sequence[Hashable], slop_ns: int, queue_size: int = 5,
+                 jump_tolerance_ns: int | None = None):
         if len(streams) == 0 or len(set(streams)) != len(streams):
             raise ValueError(f'streams must be non-empty and unique, got {list(streams)}')
         if int(slop_ns) < 0:
@@ -138,6 +150,7 @@ class ApproximateTimeSynchronizer:
         self._stamps: dict[Hashable, list[int]] = {s: [] for s in self.streams}   # sorted
         self._items: dict[Hashable, dict[int, Any]] = {s: {} for s in self.streams}
         self._last_emitted: dict[Hashable, int] | None = None
+        self.jumps = TimeJumpDetector(self.streams, jump_tolerance_ns) if jump_tolerance_ns is not None else None
         self.stats = SyncStats()
 
     def queued(self, stream: Hashable) -> int:
@@ -148,11 +161,30 @@ class ApproximateTimeSynchronizer:
             self._stamps[s].clear()
             self._items[s].clear()
 
+    def clock_jumped(self, now_ns: int) -> bool:
+        """The clock went back to ``now_ns``: start afresh unless the stamps already did; True if so."""
+        if self.jumps is None or not self.jumps.clock_jumped(now_ns):
+            return False
+        self._restart()
+        return True
+
+    def _restart(self) -> None:
+        self.clear()
+        self._last_emitted = None
+        self.stats.time_jumps += 1
+
     def push(self, stream: Hashable, stamp_ns: int, item: Any) -> Match | None:
         """Add one item; returns the set it completes, if any."""
         if stream not in self._items:
             raise KeyError(f'unknown stream {stream!r} (streams: {list(self.streams)})')
         stamp_ns = int(stamp_ns)
+        if self.jumps is not None:
+            verdict = self.jumps.check(stream, stamp_ns)
+            if verdict == LEFTOVER:
+                self.stats.dropped_leftover += 1
+                return None
+            if verdict == JUMP:
+                self._restart()
         if self._last_emitted is not None and stamp_ns <= self._last_emitted[stream]:
             self.stats.dropped_late += 1
             return None
@@ -229,6 +261,7 @@ class ObservationSynchronizer:
     table: ObjectTable
     slop_ns: int = 10_000_000
     queue_size: int = 5
+    jump_tolerance_ns: int | None = None     # see ApproximateTimeSynchronizer
     sync: ApproximateTimeSynchronizer = field(init=False)
 
     def __post_init__(self) -> None:
@@ -237,7 +270,7 @@ class ObservationSynchronizer:
             raise ValueError(f'{self.calibration.source}: cameras have different image sizes {sorted(sizes)}; '
                              'a MultiViewObservation needs one (resize the images and scale K first)')
         streams = [(kind, c) for c in self.calibration.names for kind in ('image', 'labels')]
-        self.sync = ApproximateTimeSynchronizer(streams, self.slop_ns, self.queue_size)
+        self.sync = ApproximateTimeSynchronizer(streams, self.slop_ns, self.queue_size, self.jump_tolerance_ns)
         self._projections = self.calibration.projections()
 
     def add_image(self, camera: str, stamp_ns: int, rgb: np.ndarray) -> MultiViewObservation | None:

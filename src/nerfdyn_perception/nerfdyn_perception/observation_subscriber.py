@@ -8,6 +8,15 @@ message object per image). Decoded arrays go into a ``ObservationSynchronizer``;
 handed to ``on_observation``. A message that cannot be used (another encoding, a size other than the
 calibration's, truncated data) goes to ``on_reject(camera, what, topic, error)`` and is dropped.
 
+Time jumping back (a looped bag, a restarted driver: header stamps more than ``jump_tolerance_ns``
+older than the newest seen, or the node's clock going back, e.g. /clock under ``use_sim_time``) restarts
+the synchronizer's queues and calls ``on_time_jump(description)`` once per jump, so the node can reset
+what else it keeps by stamp; forward gaps are not jumps.
+
+Label images are validated before they are queued (``masks.label_problem``: values outside the object
+table, an implausible scatter of labels): a rejected one never reaches the encoder. ``rejected`` counts
+rejections by reason.
+
 It also remembers, per camera, when the last usable image and label image arrived (``clock()``,
 monotonic seconds), so a node can name a camera that went silent.
 
@@ -20,6 +29,7 @@ Usage (inside a Node, after loading the calibration and the object table)::
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable
 
 from rclpy.exceptions import InvalidTopicNameException
@@ -27,13 +37,15 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
+from nerfdyn_common.node_runner import on_clock_jump_back
 from nerfdyn_perception.calibration import Calibration, CameraCalibration
 from nerfdyn_perception.image_codec import BAD_SIZE, ImageRejected, decode_color, decode_labels, parse_image_cdr
-from nerfdyn_perception.masks import ObjectTable
+from nerfdyn_perception.masks import ObjectTable, label_problem
 from nerfdyn_perception.observation import MultiViewObservation, ObservationSynchronizer
 
 DEFAULT_LABELS_TOPIC = '/{camera}/object_labels'
 IMAGE, LABELS = 'an image', 'a label image'     # the ``what`` handed to ``on_reject``
+DEFAULT_JUMP_TOLERANCE_NS = 1_000_000_000
 
 ObservationCallback = Callable[[MultiViewObservation], None]
 RejectCallback = Callable[[CameraCalibration, str, str, ImageRejected], None]
@@ -70,22 +82,28 @@ class ObservationSubscriber:
         last_observation_s: ``clock()`` time of the last matched observation, or None.
         created_s: ``clock()`` time the subscriptions were made (to time a camera that never sent anything).
         images, labels: usable messages received per camera.
+        rejected: rejected messages by reason (``ImageRejected.reason``).
     """
 
     def __init__(self, node: Node, calibration: Calibration, table: ObjectTable, on_observation: ObservationCallback,
                  *, labels_topic: str = DEFAULT_LABELS_TOPIC, slop_ns: int = 10_000_000, queue_size: int = 5,
                  on_reject: RejectCallback | None = None, callback_group=None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, jump_tolerance_ns: int = DEFAULT_JUMP_TOLERANCE_NS,
+                 on_time_jump: Callable[[str], None] | None = None) -> None:
         self.node = node
         self.calibration = calibration
         self.labels_topic = labels_topic
         self.topics = labels_topics(calibration, labels_topic)
+        self.table = table
         try:
-            self.sync = ObservationSynchronizer(calibration, table, slop_ns=int(slop_ns), queue_size=queue_size)
+            self.sync = ObservationSynchronizer(calibration, table, slop_ns=int(slop_ns), queue_size=queue_size,
+                                                jump_tolerance_ns=int(jump_tolerance_ns))
         except ValueError as exc:
             raise SubscriberError(str(exc)) from exc
         self._on_observation = on_observation
         self._on_reject = on_reject
+        self._on_time_jump = on_time_jump
+        self.rejected: Counter[str] = Counter()
         self._clock = clock
         names = calibration.names
         self.last_image_s: dict[str, float | None] = dict.fromkeys(names)
@@ -95,6 +113,7 @@ class ObservationSubscriber:
         self.last_observation_s: float | None = None
         self.created_s = clock()
         self.subscriptions = []
+        self._clock_jumps = on_clock_jump_back(node, int(jump_tolerance_ns), self._on_clock_back)
         for cam in calibration.cameras:
             topic = self.topics[cam.name]
             try:
@@ -114,9 +133,13 @@ class ObservationSubscriber:
         for sub in self.subscriptions:
             self.node.destroy_subscription(sub)
         self.subscriptions = []
+        if self._clock_jumps is not None:
+            self._clock_jumps.unregister()
+            self._clock_jumps = None
 
     # ------------------------------------------------------------------ callbacks
     def _reject(self, cam: CameraCalibration, what: str, topic: str, exc: ImageRejected) -> None:
+        self.rejected[exc.reason] += 1
         if self._on_reject is not None:
             self._on_reject(cam, what, topic, exc)
 
@@ -129,7 +152,7 @@ class ObservationSubscriber:
             return
         self.last_image_s[cam.name] = self._clock()
         self.images[cam.name] += 1
-        self._emit(self.sync.add_image(cam.name, msg.stamp_ns, rgb))
+        self._emit(self.sync.add_image, cam.name, msg.stamp_ns, rgb)
 
     def _on_labels(self, cam: CameraCalibration, data: bytes) -> None:
         topic = self.topics[cam.name]
@@ -139,14 +162,29 @@ class ObservationSubscriber:
             if labels.shape != (cam.height, cam.width):
                 raise ImageRejected(BAD_SIZE, f'labels {labels.shape[1]}x{labels.shape[0]} but the calibration '
                                               f'says {cam.width}x{cam.height}')
+            problem = label_problem(labels, self.table)
+            if problem is not None:
+                raise ImageRejected(*problem)
         except ImageRejected as exc:
             self._reject(cam, LABELS, topic, exc)
             return
         self.last_labels_s[cam.name] = self._clock()
         self.labels[cam.name] += 1
-        self._emit(self.sync.add_labels(cam.name, msg.stamp_ns, labels.copy()))
+        self._emit(self.sync.add_labels, cam.name, msg.stamp_ns, labels.copy())
 
-    def _emit(self, obs: MultiViewObservation | None) -> None:
+    def _on_clock_back(self, now_ns: int) -> None:
+        if self.sync.sync.clock_jumped(now_ns):
+            self._time_jumped()
+
+    def _time_jumped(self) -> None:
+        if self._on_time_jump is not None:
+            self._on_time_jump(self.sync.sync.jumps.describe_last())
+
+    def _emit(self, add, camera: str, stamp_ns: int, array) -> None:
+        jumps = self.sync.sync.stats.time_jumps
+        obs: MultiViewObservation | None = add(camera, stamp_ns, array)
+        if self.sync.sync.stats.time_jumps != jumps:
+            self._time_jumped()
         if obs is None:
             return
         self.last_observation_s = self._clock()

@@ -153,3 +153,29 @@ def test_observation_validates_shapes(calibration):
                         ({'view_stamps_ns': (1, 2)}, 'view stamps')]:
         with pytest.raises(ValueError, match=msg):
             MultiViewObservation(**{**ok, **change})
+
+
+def test_a_jump_back_in_time_restarts_the_synchronizer_once():
+    s = 1_000_000_000
+    sync = ApproximateTimeSynchronizer(['a', 'b'], slop_ns=0, jump_tolerance_ns=s)
+    for t in range(1, 4):
+        sync.push('a', t * s, t)
+        assert sync.push('b', t * s, t) is not None
+    # the bag starts over: without the jump handling every later item would be dropped as late
+    assert sync.push('a', s, 'a1') is None
+    assert sync.push('b', 3 * s, 'late') is None          # in flight from the first pass
+    match = sync.push('b', s, 'b1')
+    assert match is not None and match.items == {'a': 'a1', 'b': 'b1'}
+    assert sync.stats.time_jumps == 1 and sync.stats.dropped_leftover == 1 and sync.stats.dropped_late == 0
+    for t in range(2, 4):
+        sync.push('a', t * s, t)
+        assert sync.push('b', t * s, t) is not None
+    assert sync.stats.matched == 6 and sync.stats.time_jumps == 1
+    assert not sync.clock_jumped(3 * s)                   # the stamps are on the clock's time line
+    assert sync.clock_jumped(0) and sync.stats.time_jumps == 2 and sync.queued('a') == 0
+    sync.push('a', 0, 'a0')
+    assert sync.push('b', 0, 'b0') is not None
+    # without a tolerance (the default) a step back stays late
+    plain = ApproximateTimeSynchronizer(['a'], slop_ns=0)
+    plain.push('a', 3 * s, 0)
+    assert plain.push('a', s, 1) is None and plain.stats.dropped_late == 1

@@ -44,5 +44,6 @@ planner_node:
     max_step: 0.0195                       # longest move between commands (the cell allows 0.02); also the RRT step
     device: cpu                            # cpu | cuda | cuda:N
     num_threads: 0                         # torch CPU threads, 0 = torch default
+    time_jump_tolerance_s: 1.0   # s; stamps this much older than the newest (or /clock going back): start afresh
     diagnostics_period: 1.0
     warn_period: 5.0

@@ -21,7 +21,9 @@ Rules (DESIGN.md §7 and planner_node's docstring):
 - disabling, or no complete observation for ``observation_timeout_s`` (the reason names the silent
   camera), pauses: the cycle in flight is aborted or its result discarded (an epoch counter), and no
   command is published until it resumes with a fresh plan;
-- done (the model puts every goal object in its region) stops the cycles until enabled again.
+- done (the model puts every goal object in its region) stops the cycles until enabled again;
+- time going back (``time_jumped``: a looped bag, a reset clock) forgets everything kept by stamp (the last
+  command's time, the measured pose), discards the cycle in flight and plans afresh.
 
 States: ``planning``, ``executing``, ``done``, ``paused``, ``waiting`` (with a reason).
 Pure module: threading, numpy and the planner's own modules; no rclpy.
@@ -378,6 +380,18 @@ class PlannerLoop:
                 self._warn(f'pausing: {reason}')
             self._set_state(PAUSED, reason, key='inputs')
 
+    def time_jumped(self) -> None:
+        """Stamps and the clock went back: forget what is kept by stamp and plan afresh (counted)."""
+        with self._cond:
+            self.counts['time_jumps'] += 1
+            self._interrupt()              # the cycle in flight works on the old time line
+            self._pose = None
+            self.last_command_s = None
+            self._unverified = None
+            self._needs_reset = True
+            if self.enabled and not self.done and not self._starved:
+                self._set_state(WAITING, 'time went back: planning afresh')
+
     def stop(self) -> None:
         """Shut down: wake and release the worker, abort its cycle, publish nothing more."""
         with self._cond:
@@ -559,6 +573,7 @@ class PlannerLoop:
                 'dropped_unsettled': str(c['dropped_unsettled']), 'dropped_stale': str(c['dropped_stale']),
                 'skipped_no_pusher_pose': str(c['skipped_no_pusher_pose']),
                 'pusher_resyncs': str(c['pusher_resyncs']), 'input_pauses': str(c['input_pauses']),
+                'time_jumps': str(c['time_jumps']),
                 'no_plan': str(c['no_plan']), 'encode_failed': str(c['encode_failed']),
                 'failed_cycles': str(c['failed_cycles']), 'discarded_cycles': str(c['discarded_cycles']),
                 'last_command': '' if self.last_command is None else ','.join(f'{v:.4f}' for v in self.last_command),

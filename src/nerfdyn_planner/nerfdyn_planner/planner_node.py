@@ -18,7 +18,9 @@ are in ``nerfdyn_planner.planner_logic``. Publishes:
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, reliable)
     Status ``planner_node`` every ``diagnostics_period`` s and on every state change: state (planning,
     executing, done, paused, waiting) and its reason as the message, commands sent, envelope rejections
-    by reason, replans, last planning seconds, expansions per second, dropped observations, ...
+    by reason, replans, last planning seconds, expansions per second, dropped observations, rejected images
+    and label images by reason (``rejected_inputs_<reason>``: label values outside the object table or
+    speckle never reach the model), ``time_jumps`` (time went back: a looped bag; the loop plans afresh), ...
 
 Service ``~/enable`` (std_srvs/SetBool): true starts or resumes (fresh plan from the next observation),
 false pauses (no more commands; a cycle in flight is aborted or its result dropped). ``autostart``
@@ -61,8 +63,8 @@ from nerfdyn_perception.calibration import (
     default_calibration_path,
     load_calibration,
 )
-from nerfdyn_perception.image_codec import ImageRejected
-from nerfdyn_perception.masks import TableError, load_object_table
+from nerfdyn_perception.image_codec import REASONS, ImageRejected
+from nerfdyn_perception.masks import LABEL_REASONS, TableError, load_object_table
 from nerfdyn_perception.node_stats import ERROR, OK, RateLimiter
 from nerfdyn_perception.observation_subscriber import DEFAULT_LABELS_TOPIC, ObservationSubscriber, SubscriberError
 from nerfdyn_planner.mpc import MPCConfig
@@ -159,6 +161,9 @@ PARAMETERS: dict[str, tuple] = {
     'max_speed': (0.2, 'safety envelope: fastest commanded pusher motion (m/s); a command that would go faster '
                        "is held until it may go. Below the cell's 0.25 m/s limit", _floats(1e-3, 2.0)),
     'max_command_rate_hz': (20.0, 'safety envelope: most pusher commands per second', _floats(0.1, 1000.0)),
+    'time_jump_tolerance_s': (1.0, 'header stamps this much (s) older than the newest seen, or the clock going '
+                                   'back by this much, are a jump back in time (a looped bag): the synchronizer '
+                                   'and the loop start afresh, counted as time_jumps', _floats(0.001, 3600.0)),
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
     'num_threads': (0, 'torch CPU threads (0 = torch default)', _ints(0, 256)),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports (and one at every state change)',
@@ -214,6 +219,7 @@ class PlannerNode(Node):
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic = p['labels_topic']
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
+        self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.diagnostics_period = p['diagnostics_period']
         self.frame_id = self.settings.envelope.frame_id
         self._warnings = RateLimiter(p['warn_period'])
@@ -288,7 +294,8 @@ class PlannerNode(Node):
         try:
             self.observations = ObservationSubscriber(self, calibration, self.table, self.loop.offer_observation,
                                                       labels_topic=self.labels_topic, slop_ns=self.slop_ns,
-                                                      on_reject=self._reject)
+                                                      on_reject=self._reject, jump_tolerance_ns=self.jump_tolerance_ns,
+                                                      on_time_jump=self._on_time_jump)
         except SubscriberError as exc:
             raise StartupError(str(exc)) from exc
         self.loop.set_listening('waiting for observations')
@@ -321,6 +328,11 @@ class PlannerNode(Node):
 
     def _reject(self, cam: CameraCalibration, what: str, topic: str, exc: ImageRejected) -> None:
         self._warn((cam.name, what, exc.reason), f'{cam.name}: dropped {what} from {topic}: {exc}')
+
+    def _on_time_jump(self, what: str) -> None:
+        self.loop.time_jumped()
+        self.get_logger().warn(f'{what}: a bag started over or a clock was reset; planning afresh '
+                               f'({self.loop.counts["time_jumps"]} time jumps so far)')
 
     def _on_pusher_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.frame_id:
@@ -403,6 +415,10 @@ class PlannerNode(Node):
     def _publish_diagnostics(self, now: float) -> None:
         self._last_diag = now
         level, message, values = self.loop.report()
+        if self.observations is not None:
+            rejected = self.observations.rejected
+            values['rejected_inputs'] = str(sum(rejected.values()))
+            values.update({f'rejected_inputs_{r}': str(rejected[r]) for r in (*REASONS, *LABEL_REASONS)})
         values = {**values, 'task': self.task.name, 'pusher_pose_topic': self.pusher_pose_topic,
                   'device': str(self.model.device)}
         status = DiagnosticStatus(level=bytes([min(max(int(level), OK), ERROR)]), name='planner_node',

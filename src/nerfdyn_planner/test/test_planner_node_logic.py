@@ -415,3 +415,19 @@ def test_closed_loop_with_a_real_session_reaches_the_goal_with_safe_steps():
     assert task.goals['blue'].contains(world[1, :2])
     assert loop.commands_sent == len(commands) >= 2 and loop.plans_published >= 1
     assert isinstance(settings.rrt, RRTConfig) and isinstance(settings.envelope, EnvelopeConfig)
+
+
+def test_time_going_back_forgets_the_old_time_line_and_plans_afresh():
+    t = Loop(command_settle_s=0.4)
+    job = t.job()
+    t.finish(job, _command_result((0.0, -0.1, 0.045)))
+    in_flight = t.job(stamp_s=t.clock.t + 0.5)        # a cycle on the old time line
+    t.clock.t -= 50.0                                  # the bag (and /clock) start over
+    t.loop.time_jumped()
+    assert t.loop.counts['time_jumps'] == 1 and t.loop.state == WAITING and 'time went back' in t.loop.reason
+    assert in_flight is not None and not t.finish(in_flight, _command_result())   # its result is discarded
+    # the new time line's observations are neither "before the last command" nor stale; a fresh plan
+    job = t.job()
+    assert job is not None and job.replanning and t.session.resets == 1
+    assert t.loop.counts['dropped_unsettled'] == 0
+    assert t.loop.report()[2]['time_jumps'] == '1'

@@ -7,6 +7,7 @@ live recording carry identical messages. rclpy deserializes these bytes into its
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,18 @@ def serialize(msg) -> bytes:
 
 def deserialize(data: bytes | memoryview, msgtype: str):
     return TYPESTORE.deserialize_cdr(data, msgtype)
+
+
+def restamp_cdr(data: bytes | memoryview, msgtype: str, stamp_ns: Callable[[int], int]) -> bytes:
+    """CDR bytes of a message with its ``header.stamp`` t replaced by ``stamp_ns(t)`` (ns); a message
+    without a header comes back unchanged."""
+    msg = deserialize(data, msgtype)
+    head = getattr(msg, 'header', None)
+    if head is None:
+        return bytes(data)
+    sec, nsec = divmod(int(stamp_ns(stamp_to_ns(head.stamp))), 1_000_000_000)
+    head.stamp = _T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec)
+    return serialize(msg)
 
 
 def image_to_array(msg) -> np.ndarray:

@@ -142,3 +142,14 @@ def test_garbage_in_the_middle_is_reported(dataset, tmp_path):
 def test_missing_bag_and_empty_directory(tmp_path):
     with pytest.raises(FileNotFoundError, match=r'no \.mcap'):
         load_episode(tmp_path)
+
+
+def test_restamp_cdr_moves_the_header_stamp_and_keeps_the_rest():
+    from nerfdyn_sim import messages as m
+
+    data = m.serialize(m.pose_stamped_msg([0.1, 0.2, 0.045], 1_700_000_000_250_000_000))
+    out = m.deserialize(m.restamp_cdr(data, m.POSE_STAMPED, lambda t: t + 5_000_000_000), m.POSE_STAMPED)
+    assert m.stamp_to_ns(out.header.stamp) == 1_700_000_005_250_000_000 and out.header.frame_id == 'world'
+    assert (out.pose.position.x, out.pose.position.y) == (0.1, 0.2)
+    scene = m.serialize(m.string_msg('objects: []'))
+    assert m.restamp_cdr(scene, m.STRING, lambda t: 0) == scene     # no header: unchanged
