@@ -289,3 +289,80 @@ def test_planner_node_exits_with_a_clear_message_on_bad_parameters(ros_graph):
         assert expected in proc.stderr, (args, proc.stderr)
     proc = subprocess.run([exe, '--help'], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and 'observation_timeout_s' in proc.stdout and '--ros-args' in proc.stdout
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+ROGUE_BUDGET_S = 2.0
+ROGUE_S = 12.0
+
+
+def test_rogue_labels_are_rejected_and_planning_keeps_its_budget(ros_graph, graph_client, dynamics_path):
+    """Random 0-255 label images with the real stamps on /cam0/object_labels (issue 20.2): model_node and the
+    planner reject them on arrival, plans keep their time budget (+10 %), commands go on, memory stays put."""
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Float32MultiArray
+
+    _start_cell(ros_graph)
+    model = ros_graph.start('nerfdyn_model', 'model_node', '--ros-args', '-p', 'num_threads:=1',
+                            '-p', 'render_enabled:=false', '-p', 'diagnostics_period:=0.5')
+    planner = _start_planner(ros_graph, dynamics_path, 'max_samples:=100000', f'max_seconds:={ROGUE_BUDGET_S}')
+    ros_graph.wait_for_log(model, 'model_node ready', timeout=40)
+    cell = _watch(graph_client)
+    node = graph_client.node
+    model_status: list[dict] = []
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: model_status.extend(
+        {kv.key: kv.value for kv in s.values} for s in arr.status if s.name == 'model_node'), 10)
+    latents: list[float] = []
+    node.create_subscription(Float32MultiArray, '/nerfdyn/latents', lambda m: latents.append(time.monotonic()),
+                             RELIABLE)
+    rss: dict[str, list[float]] = {'planner': [], 'model': []}
+
+    def sample() -> None:
+        rss['planner'].append(_rss_mb(planner.pid))
+        rss['model'].append(_rss_mb(model.pid))
+
+    graph_client.spin_until(lambda: len(cell.commands) >= 2, 60, 'two pusher commands before the rogue publisher')
+    for _ in range(4):
+        sample()
+        graph_client.spin_for(0.25)
+    baseline = {k: max(v) for k, v in rss.items()}
+    rng = np.random.default_rng(0)
+    rogue = node.create_publisher(Image, '/cam0/object_labels', qos_profile_sensor_data)
+    sent = [0]
+
+    def on_image(m: Image) -> None:   # the real image's header: the rogue labels pair with it
+        data = rng.integers(0, 256, m.height * m.width, dtype=np.uint8).tobytes()
+        rogue.publish(Image(header=m.header, height=m.height, width=m.width, encoding='mono8', step=m.width,
+                            data=data))
+        sent[0] += 1
+
+    node.create_subscription(Image, '/cam0/image_raw', on_image, qos_profile_sensor_data)
+    commands0, n_latents0, n_diag0 = len(cell.commands), len(latents), len(cell.planner)
+    end = time.monotonic() + ROGUE_S
+    while time.monotonic() < end:
+        sample()
+        graph_client.spin_for(0.25)
+    rogue_diag = [v for _, v in cell.planner[n_diag0:]]
+    planning = [float(v['last_planning_s']) for v in rogue_diag]
+    cycles = [float(v['last_cycle_s']) for v in rogue_diag]
+    peak = {k: max(v) for k, v in rss.items()}
+    print(f'rogue labels: {sent[0]} sent; planner last_planning_s max {max(planning):.2f} s, last_cycle_s max '
+          f'{max(cycles):.2f} s (budget {ROGUE_BUDGET_S} s); commands {len(cell.commands) - commands0}, encodings '
+          f'{len(latents) - n_latents0} during {ROGUE_S:g} s; RSS MB baseline {baseline} peak {peak}')
+    last = rogue_diag[-1]
+    assert sent[0] > 20 and int(last['rejected_inputs_label_values']) > 0, last
+    assert max(planning) <= 1.1 * ROGUE_BUDGET_S and max(cycles) <= 1.1 * ROGUE_BUDGET_S + 1.0, (planning, cycles)
+    assert len(cell.commands) > commands0 and len(latents) > n_latents0   # the real labels still get through
+    m = model_status[-1]
+    assert int(m['errors_label_values']) > 0 and m['errors_encode_failed'] == '0' and m['errors_no_objects'] == '0', m
+    assert all(peak[k] <= baseline[k] + 150.0 for k in peak), (baseline, peak)
+    _check_commands(cell)
+    for proc in (planner, model):
+        assert proc.stop() == 0 and 'Traceback' not in proc.log(), proc.log()

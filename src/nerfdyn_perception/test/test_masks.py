@@ -10,12 +10,15 @@ import pytest
 import yaml
 
 from nerfdyn_perception.masks import (
+    LABEL_SCATTER,
+    LABEL_VALUES,
     HsvRange,
     MaskConfig,
     Masker,
     TableError,
     classify_hsv,
     default_object_table_path,
+    label_problem,
     labels_reference,
     load_object_table,
     parse_object_table,
@@ -229,3 +232,26 @@ def test_table_round_trips_through_yaml(tmp_path, table):
     again = load_object_table(path)
     assert again.entries == table.entries
     assert yaml.safe_load(default_object_table_path().read_text()) == table.to_dict()
+
+
+def test_label_problem_rejects_foreign_values_speckle_and_floods(table):
+    from nerfdyn_sim.cameras import RigConfig
+    from nerfdyn_sim.cell import CellConfig, PushingCell
+
+    n = len(table.entries)
+    cell = PushingCell(CellConfig(), RigConfig(width=64, height=64))
+    try:
+        cell.reset(3, 4)
+        real = Masker(table).labels(cell.render())
+    finally:
+        cell.close()
+    assert all(label_problem(v, table) is None for v in real)          # mask_node's own labels pass
+    assert label_problem(np.zeros((48, 64), np.uint8), table) is None   # nothing seen: for the encoder to say
+    rng = np.random.default_rng(0)
+    reason, text = label_problem(rng.integers(0, 256, (64, 64), dtype=np.uint8), table)
+    assert reason == LABEL_VALUES and f'labels 1..{n}' in text
+    speckle = np.where(rng.random((64, 64)) < 0.2, rng.integers(1, n + 1, (64, 64)), 0).astype(np.uint8)
+    reason, text = label_problem(speckle, table)
+    assert reason == LABEL_SCATTER and 'touch their own label' in text
+    reason, text = label_problem(rng.integers(0, n + 1, (64, 64), dtype=np.uint8), table)
+    assert reason == LABEL_SCATTER and 'of the image labelled' in text
