@@ -15,6 +15,9 @@ are in ``nerfdyn_planner.planner_logic``. Publishes:
     observation at most ``max_observation_age_s`` old.
 ``/nerfdyn/plan`` (nav_msgs/Path, frame ``world``, reliable, transient local, depth 1)
     The predicted pusher path of every new plan, stamped with the observation it was planned from.
+``/nerfdyn/markers`` (visualization_msgs/MarkerArray, frame ``world``, reliable, depth 1)
+    After every planning cycle: goal regions, the current plan's pusher path, the object centers the
+    cycle planned from and the last pusher command (``nerfdyn_planner.markers``), for RViz and Foxglove.
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, reliable)
     Status ``planner_node`` every ``diagnostics_period`` s and on every state change: state (planning,
     executing, done, paused, waiting) and its reason as the message, commands sent, envelope rejections
@@ -53,6 +56,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
+from visualization_msgs.msg import MarkerArray
 
 from nerfdyn_common.node_runner import StartupError, guarded_publisher, is_shutdown_error, run_node
 from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, default_dynamics_checkpoint
@@ -67,6 +71,7 @@ from nerfdyn_perception.image_codec import REASONS, ImageRejected
 from nerfdyn_perception.masks import LABEL_REASONS, TableError, load_object_table
 from nerfdyn_perception.node_stats import ERROR, OK, RateLimiter
 from nerfdyn_perception.observation_subscriber import DEFAULT_LABELS_TOPIC, ObservationSubscriber, SubscriberError
+from nerfdyn_planner.markers import MARKERS_TOPIC, planner_markers
 from nerfdyn_planner.mpc import MPCConfig
 from nerfdyn_planner.planner_logic import (
     CycleAborted,
@@ -81,6 +86,7 @@ from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession, c
 from nerfdyn_planner.tasks import TaskError, load_task
 
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+MARKERS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the newest matters
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CMD_TOPIC = '/pusher/cmd_pose'
 PLAN_TOPIC = '/nerfdyn/plan'
@@ -260,6 +266,8 @@ class PlannerNode(Node):
         self._cmd_pub = guarded_publisher(self, PoseStamped, CMD_TOPIC, RELIABLE_QOS)
         self._plan_pub = guarded_publisher(self, PathMsg, PLAN_TOPIC, LATCHED_QOS)
         self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self._markers_pub = guarded_publisher(self, MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
+        self._colors = {e.name: e.rgb for e in self.table.entries}
         self.pusher_pose_topic = p['pusher_pose_topic']
         try:
             self.create_subscription(PoseStamped, self.pusher_pose_topic, self._on_pusher_pose, RELIABLE_QOS)
@@ -392,13 +400,21 @@ class PlannerNode(Node):
                 self.loop.failed(job, exc)
                 self._warn(('cycle', type(exc).__name__), f'planning cycle failed: {type(exc).__name__}: {exc}')
                 continue
-            self.loop.finish(job, result, self._publish_command, self._publish_plan)
+            if self.loop.finish(job, result, self._publish_command, self._publish_plan):
+                self._publish_markers(result.centers, job.stamp_s)
 
     def _publish_command(self, command: np.ndarray) -> None:
         msg = PoseStamped(header=Header(stamp=self.get_clock().now().to_msg(), frame_id=self.frame_id))
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in command)
         msg.pose.orientation.w = 1.0
         self._cmd_pub.publish(msg)
+
+    def _publish_markers(self, centers: dict, stamp_s: float) -> None:
+        plan = self.session.controller.plan          # the worker thread owns the session
+        path = None if plan is None else np.asarray(plan.pusher_path, dtype=np.float64)
+        self._markers_pub.publish(planner_markers(
+            _stamp(stamp_s), self.frame_id, self.task.goals, self._colors, plan_path=path,
+            centers=centers, command=self.loop.last_command, push_height=self.settings.envelope.push_height))
 
     def _publish_plan(self, plan, stamp_s: float) -> None:
         header = Header(stamp=_stamp(stamp_s), frame_id=self.frame_id)

@@ -29,6 +29,8 @@ CMD_POSE_TOPIC = '/pusher/cmd_pose'
 OBJECT_POSES_TOPIC = '/sim/object_poses'
 PUSHER_POSE_TOPIC = '/sim/pusher_pose'
 SCENE_TOPIC = '/sim/scene'
+MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
+MARKERS_TOPIC = '/nerfdyn/markers'   # planner_node's; recorded on request (record --markers)
 
 # QoS classes: 'sensor' = best effort (images), 'reliable' = commands and state, 'latched' = transient local.
 SENSOR, RELIABLE, LATCHED = 'sensor', 'reliable', 'latched'

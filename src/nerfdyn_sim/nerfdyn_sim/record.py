@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from nerfdyn_common.node_runner import ignore_stop_signals
 from nerfdyn_sim.bag import BagWriter
 from nerfdyn_sim.calibration import default_calibration_path
-from nerfdyn_sim.messages import TopicSpec, cell_topics
+from nerfdyn_sim.messages import MARKER_ARRAY, MARKERS_TOPIC, RELIABLE, TopicSpec, cell_topics
 from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
 
@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--object-table', help='object table YAML to store with the bag')
     p.add_argument('--topics', nargs='+', metavar='TOPIC',
                    help='record only these of the cell\'s topics (default: all)')
+    p.add_argument('--markers', action='store_true',
+                   help=f"also record planner_node's {MARKERS_TOPIC} (visualization_msgs/MarkerArray)")
     p.add_argument('--duration', type=float, default=0.0, help='stop after this many seconds (default: until '
                                                                'SIGINT/SIGTERM)')
     return p
@@ -91,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f'record: unknown topics {sorted(unknown)}; known: {[t.name for t in topics]}', file=sys.stderr)
             return 2
         topics = [t for t in topics if t.name in args.topics]
+    if args.markers:
+        topics.append(TopicSpec(MARKERS_TOPIC, MARKER_ARRAY, RELIABLE))
 
     stop = False
 
