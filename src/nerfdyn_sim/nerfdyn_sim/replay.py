@@ -234,7 +234,7 @@ def _replay(args: argparse.Namespace, bag: Path, ros_args: list[str], stop: Stop
             counts = [f'{t}: {n}' for t, n in node.counts.items()]
             if args.clock:
                 counts.append(f'{CLOCK_TOPIC}: {node.clocks}')
-            print(f'replay: {passes} pass(es); published ' + ', '.join(counts))
+            print('replay: published ' + ', '.join(counts) + f' ({passes} pass(es))')
         shut_down(node)
     return rc
 
