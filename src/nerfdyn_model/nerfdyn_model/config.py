@@ -11,7 +11,7 @@ class AutoencoderConfig:
 
     The workspace box X and its voxel grid X_h (``grid`` = (D, H, W) voxels along z, y, x) are the
     same for every object. ``nerf_input='object_relative'`` feeds the NeRF x minus the object's
-    visual-hull center (a departure from the paper, DESIGN.md §8); ``'absolute'`` is the paper's.
+    visual-hull center (a departure from the paper, docs/design.md); ``'absolute'`` is the paper's.
     ``phi_input='object_centered'`` gives Φ y_j on X_h translated so that the object's visual-hull
     center sits at the workspace center (the paper: X_h itself, ``'workspace'``), so Φ's dense layers
     see every object in the same place and translations leave z unchanged.
