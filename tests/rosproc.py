@@ -1,10 +1,10 @@
-"""Test-side helpers: the process launcher (``nerfdyn_sim.processes``) and a graph client node."""
+"""Test-side helpers: the process launcher (``nerfdyn_common.processes``) and a graph client node."""
 
 from __future__ import annotations
 
 import time
 
-from nerfdyn_sim.processes import Proc, RosGraph, executable, unique_domain_id
+from nerfdyn_common.processes import Proc, RosGraph, executable, unique_domain_id
 
 __all__ = ['GraphClient', 'Proc', 'RosGraph', 'executable', 'unique_domain_id']
 

@@ -167,12 +167,12 @@ FAKE_LAUNCHER = """\
 @pytest.fixture
 def fake_launcher(tmp_path, monkeypatch, ros_graph):
     """``Demo`` with the shell script above as its launcher; the environment it changes is restored after."""
-    import nerfdyn_sim.processes
+    import nerfdyn_common.processes
 
     script = tmp_path / 'fake_launch'
     script.write_text(textwrap.dedent(FAKE_LAUNCHER))
     script.chmod(0o755)
-    monkeypatch.setattr(nerfdyn_sim.processes, 'executable', lambda pkg, exe: str(script))
+    monkeypatch.setattr(nerfdyn_common.processes, 'executable', lambda pkg, exe: str(script))
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_HOME'):
         monkeypatch.setenv(key, ros_graph.env[key])
     monkeypatch.setenv('FAKE_ARGS', str(tmp_path / 'fake_args'))

@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray, String
 
-from nerfdyn_model.model_io import parse_latents
+from nerfdyn_common.latents import parse_latents
 from nerfdyn_perception.image_codec import decode_color, stamp_ns
 from rosproc import executable
 

@@ -34,7 +34,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool
 
-from nerfdyn_sim.commands import REJECTION_REASONS
+from nerfdyn_common.commands import REJECTION_REASONS
 from rosproc import executable
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -377,7 +377,7 @@ def test_rogue_labels_are_rejected_and_planning_keeps_its_budget(ros_graph, grap
     _check_markers(markers, cell)
     for proc in (planner, model, record):
         assert proc.stop() == 0 and 'Traceback' not in proc.log(), proc.log()
-    from nerfdyn_sim.dataset import iter_messages
+    from nerfdyn_common.dataset import iter_messages
 
     assert any(m.topic == '/nerfdyn/markers' for m in iter_messages(bag)), record.log()
 

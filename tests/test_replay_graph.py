@@ -20,7 +20,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 
-from nerfdyn_model.model_io import parse_latents
+from nerfdyn_common.latents import parse_latents
 from nerfdyn_perception.image_codec import stamp_ns
 from nerfdyn_sim.datagen import DatagenConfig, generate
 

@@ -17,8 +17,8 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from nerfdyn_common.dataset import load_episode
 from nerfdyn_sim.datagen import DatagenConfig, generate
-from nerfdyn_sim.dataset import load_episode
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -22,13 +22,13 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from tqdm import tqdm
 
+from nerfdyn_common.dataset import load_episode
+from nerfdyn_common.messages import RELIABLE as RELIABLE_CLASS
+from nerfdyn_common.messages import pose_to_array
+from nerfdyn_common.processes import RosGraph
+from nerfdyn_common.topics import qos_profile
 from nerfdyn_sim.cell import CellConfig
 from nerfdyn_sim.datagen import heuristic_push
-from nerfdyn_sim.dataset import load_episode
-from nerfdyn_sim.messages import RELIABLE as RELIABLE_CLASS
-from nerfdyn_sim.messages import pose_to_array
-from nerfdyn_sim.processes import RosGraph
-from nerfdyn_sim.ros_types import qos_profile
 
 RELIABLE = qos_profile(RELIABLE_CLASS)
 

@@ -32,10 +32,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nerfdyn_common.commands import validate_command
 from nerfdyn_perception.masks import MaskConfig, Masker, load_object_table
 from nerfdyn_sim.cameras import RigConfig
 from nerfdyn_sim.cell import CellConfig, ObjectSpec, PushingCell, Scene
-from nerfdyn_sim.commands import validate_command
 
 DEFAULT_OUT = Path(__file__).resolve().parent / 'results' / 'mask_iou.json'
 VISIBLE_FRACTION = 0.5

@@ -192,7 +192,7 @@ def run_benchmark(a: argparse.Namespace) -> int:
 
     try:
         if a.source == 'replay':
-            from nerfdyn_sim.calibration import write_calibration
+            from nerfdyn_common.calibration import write_calibration
             from nerfdyn_sim.cameras import RigConfig, side_view_rig
 
             write_calibration(calib, side_view_rig(RigConfig(width=a.width, height=a.height)))

@@ -12,6 +12,7 @@
   <exec_depend>ros2launch</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>nerfdyn_common</exec_depend>
   <exec_depend>nerfdyn_sim</exec_depend>
   <exec_depend>nerfdyn_perception</exec_depend>
   <exec_depend>nerfdyn_model</exec_depend>

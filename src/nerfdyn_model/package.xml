@@ -10,7 +10,6 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>nerfdyn_common</exec_depend>
   <exec_depend>nerfdyn_perception</exec_depend>
-  <exec_depend>nerfdyn_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -19,6 +18,8 @@
   <exec_depend>builtin_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- tests generate data with the simulator; the library reads bags with nerfdyn_common -->
+  <test_depend>nerfdyn_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

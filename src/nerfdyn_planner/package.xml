@@ -11,7 +11,6 @@
   <exec_depend>nerfdyn_common</exec_depend>
   <exec_depend>nerfdyn_model</exec_depend>
   <exec_depend>nerfdyn_perception</exec_depend>
-  <exec_depend>nerfdyn_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -23,6 +22,8 @@
   <exec_depend>builtin_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- tests (and plan_benchmark, which says so when it is missing) drive the simulator -->
+  <test_depend>nerfdyn_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

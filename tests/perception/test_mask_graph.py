@@ -1,6 +1,6 @@
 """sim_node -> mask_node as real processes over DDS (isolated domain, loopback only).
 
-Uses the ``ros_graph`` / ``graph_client`` fixtures of tests/conftest.py (nerfdyn_sim.processes).
+Uses the ``ros_graph`` / ``graph_client`` fixtures of tests/conftest.py (nerfdyn_common.processes).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from nerfdyn_perception.calibration import load_calibration
+from nerfdyn_common.calibration import load_calibration
 from nerfdyn_perception.image_codec import decode_color, decode_labels, stamp_ns
 from nerfdyn_perception.masks import Masker, load_object_table
 from nerfdyn_perception.observation import ObservationSynchronizer

@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 import yaml
 
-from nerfdyn_perception.calibration import Calibration, CalibrationError, CameraCalibration, load_calibration
+from nerfdyn_common.calibration import Calibration, CalibrationError, PinholeCamera, load_calibration
 from nerfdyn_planner.tasks import GoalRegion, Task, TaskError, load_task
 
 EXIT_SOLVED, EXIT_FAILED, EXIT_STARTUP = 0, 1, 2
@@ -263,7 +263,7 @@ def region_corners(region: GoalRegion, z: float = 0.0) -> np.ndarray:
                      [region.xmax, region.ymax, z], [region.xmin, region.ymax, z]], dtype=np.float64)
 
 
-def project_to_display(camera: CameraCalibration, points: np.ndarray, width: int, height: int,
+def project_to_display(camera: PinholeCamera, points: np.ndarray, width: int, height: int,
                        ) -> tuple[np.ndarray, np.ndarray]:
     """World points -> (N, 2) pixels (u, v) in the camera image resized to ``width`` x ``height``, and
     (N,) whether each lies in front of the camera with finite coordinates."""
@@ -298,7 +298,7 @@ def draw_polyline(img: np.ndarray, uv: np.ndarray, color, closed: bool, thicknes
         cv2.polylines(img, [_fixed(uv).reshape(-1, 1, 2)], closed, color, thickness, cv2.LINE_AA, _SHIFT)
 
 
-def annotate_camera(image: np.ndarray, camera: CameraCalibration, task: Task | None,
+def annotate_camera(image: np.ndarray, camera: PinholeCamera, task: Task | None,
                     plan: np.ndarray | None = None, centers: Sequence[tuple[str, np.ndarray]] = ()) -> np.ndarray:
     """Draw on an (H, W, 3) RGB image (already resized for display) of ``camera``: each goal region (its
     rectangle on the table, in its object's color), the planned pusher path (white, (N, 3) world points,
@@ -869,7 +869,7 @@ class Monitor:
             return None
         from rclpy.serialization import deserialize_message
 
-        from nerfdyn_sim.messages import image_to_array
+        from nerfdyn_common.messages import image_to_array
 
         try:
             return image_to_array(deserialize_message(raw, self._Image))
@@ -989,7 +989,7 @@ class Demo:
         self.launcher_rc: int | None = None
         self.monitor: Monitor | None = None
         self.calibration: Calibration | None = None
-        self.camera: CameraCalibration | None = None
+        self.camera: PinholeCamera | None = None
         self.tracker: SuccessTracker | None = None
         self.recorder = FrameRecorder(self.args.fps, self.args.max_frames)
         self.last_frame: np.ndarray | None = None
@@ -1044,7 +1044,7 @@ class Demo:
         if self.task.initial is None:
             return Outcome(False, f'task {a.task} has no initial scene for sim_node', EXIT_STARTUP)
         self.tracker = SuccessTracker(self.task)
-        from nerfdyn_sim.processes import executable, start_in_group
+        from nerfdyn_common.processes import executable, start_in_group
 
         try:
             launcher = executable('nerfdyn_bringup', 'launch')
@@ -1170,7 +1170,7 @@ class Demo:
 
     # ---------------------------------------------------------------- stopping
     def _stop_graph(self, sig: _Signals) -> None:
-        from nerfdyn_sim.processes import stop_groups
+        from nerfdyn_common.processes import stop_groups
 
         if self.launcher.poll() is None:
             self.progress.say(f'demo: stopping the graph (SIGINT to the launcher, pid {self.launcher.pid})')

@@ -4,7 +4,7 @@
     launch path/to/file.launch.yaml [name:=value ...]
 
 The file is resolved by ``launch_file`` (the subset of the YAML frontend nerfdyn uses); each ``node``
-runs in its own process group (``nerfdyn_sim.processes.start_in_group``) with its output prefixed
+runs in its own process group (``nerfdyn_common.processes.start_in_group``) with its output prefixed
 ``[label] ``. Ctrl-C or SIGTERM stops everything as ``ros2 launch`` does: SIGINT to every group, SIGTERM
 after ``--sigterm-timeout``, SIGKILL after ``--sigkill-timeout`` more; a second Ctrl-C skips the wait.
 A process that exits with a non-zero code stops the others (``--no-exit-on-failure`` keeps them), so
@@ -39,7 +39,7 @@ from nerfdyn_bringup.launch_file import (
     parse_cli_arguments,
     resolve,
 )
-from nerfdyn_sim.processes import kill_group_leftovers, start_in_group, stop_groups
+from nerfdyn_common.processes import kill_group_leftovers, start_in_group, stop_groups
 
 POLL_S = 0.05
 

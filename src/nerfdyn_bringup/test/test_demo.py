@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from nerfdyn_bringup import demo
-from nerfdyn_perception.calibration import CameraCalibration, parse_calibration
+from nerfdyn_common.calibration import PinholeCamera, parse_calibration
 from nerfdyn_planner.tasks import GoalRegion, Task, load_task
 
 TASK_FILE = Path(__file__).resolve().parents[2] / 'nerfdyn_planner' / 'config' / 'tasks' / 'two_box_sorting.yaml'
@@ -25,17 +25,17 @@ def task() -> Task:
     return load_task(TASK_FILE)
 
 
-def _top_down(width: int = 128, height: int = 128, f: float = 100.0, z: float = 1.0) -> CameraCalibration:
+def _top_down(width: int = 128, height: int = 128, f: float = 100.0, z: float = 1.0) -> PinholeCamera:
     """A camera at (0, 0, z) looking straight down: image x = world x, image y = -world y."""
     K = np.array([[f, 0, width / 2 - 0.5], [0, f, height / 2 - 0.5], [0, 0, 1]], dtype=np.float64)
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])      # optical z down, y toward -world y
     T[:3, 3] = [0.0, 0.0, z]
-    return CameraCalibration('top', '/top/image_raw', '/top/camera_info', width, height, K, T)
+    return PinholeCamera('top', width, height, K, T)
 
 
 def _sim_rig(size: int):
-    from nerfdyn_sim.calibration import calibration_dict
+    from nerfdyn_common.calibration import calibration_dict
     from nerfdyn_sim.cameras import RigConfig, side_view_rig
 
     return parse_calibration(calibration_dict(side_view_rig(RigConfig(width=size, height=size))))
@@ -99,7 +99,7 @@ def test_the_launcher_accepts_the_demo_command(tmp_path):
     """The real launcher resolves the demo's command line (--print: nothing starts) with the demo's values."""
     import subprocess
 
-    from nerfdyn_sim.processes import executable
+    from nerfdyn_common.processes import executable
 
     a = demo.parse_args(['--out', str(tmp_path), '--image-size', '96', '--rate', '5', 'seed:=2'])
     cmd = demo.launch_command(executable('nerfdyn_bringup', 'launch'), a, tmp_path / 'logs')

@@ -13,7 +13,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from nerfdyn_sim.processes import RosGraph, executable
+from nerfdyn_common.processes import RosGraph, executable
 
 LAUNCH = """\
     launch:

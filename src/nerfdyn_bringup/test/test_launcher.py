@@ -17,7 +17,7 @@ import pytest
 
 from nerfdyn_bringup.launch_file import StaticIndex, resolve
 from nerfdyn_bringup.launcher import Supervisor, main
-from nerfdyn_sim.processes import executable
+from nerfdyn_common.processes import executable
 
 SCRIPTS = {
     # a well-behaved node: says it is ready, exits 0 on SIGINT

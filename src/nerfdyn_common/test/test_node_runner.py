@@ -22,7 +22,7 @@ from std_msgs.msg import String
 
 from nerfdyn_common.node_runner import GuardedPublisher, StopSignals, guarded_publisher, run_node
 
-# Domain ids out of the range the graph tests take (nerfdyn_sim.processes.unique_domain_id: 1..101).
+# Domain ids out of the range the graph tests take (nerfdyn_common.processes.unique_domain_id: 1..101).
 DOMAIN = 215
 
 TOY = '''

@@ -15,11 +15,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from nerfdyn_common.dataset import Frame, load_episode
 from nerfdyn_model.autoencoder import TrainingSample
 from nerfdyn_model.config import AutoencoderConfig
 from nerfdyn_model.geometry import scale_projections
 from nerfdyn_perception.masks import Masker, ObjectTable, load_object_table
-from nerfdyn_sim.dataset import Frame, load_episode
 
 
 @dataclass

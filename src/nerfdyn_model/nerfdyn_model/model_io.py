@@ -1,4 +1,5 @@
-"""The ROS-free logic behind ``model_node``: render cameras, message layouts, rate limiting, stats.
+"""The ROS-free logic behind ``model_node``: render cameras, rate limiting, stats (the latents layout:
+``nerfdyn_common.latents``).
 
 Pure module (numpy + torch, no rclpy), tested by plain pytest (``test/test_model_node.py``). The node
 only moves data between its subscriptions, these functions and its publishers.
@@ -8,8 +9,6 @@ only moves data between its subscriptions, these functions and its publishers.
   a calibrated camera scaled to the render size.
 - :func:`encode` → :class:`EncodedScene`: one observation through ``WorldModel.encode_observation``,
   checked for NaN, with the object names in state order.
-- :func:`latents_layout` / :func:`parse_latents`: the ``std_msgs/Float32MultiArray`` layout of
-  ``/nerfdyn/latents`` and its inverse.
 - :class:`LatestOnly`: "encode the newest observation at most every 1 / max_rate_hz seconds, drop the
   older ones" as a plain object.
 - :class:`ModelStats`: the counters behind ``/diagnostics``.
@@ -26,10 +25,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from nerfdyn_perception.calibration import Calibration
+from nerfdyn_common.calibration import Calibration
+from nerfdyn_common.status import ERROR, OK, WARN
 from nerfdyn_perception.image_codec import REASONS
 from nerfdyn_perception.masks import LABEL_REASONS
-from nerfdyn_perception.node_stats import ERROR, OK, WARN
 
 VIRTUAL = 'virtual'
 WORLD_UP = (0.0, 0.0, 1.0)
@@ -41,8 +40,6 @@ DEFAULT_FOV_DEG = 45.0
 DEFAULT_RENDER_SIZE = (128, 128)          # (width, height)
 MAX_RENDER_SIDE = 2048
 
-OBJECTS_LABEL = 'objects'
-LATENT_LABEL = 'latent'
 
 # Error reasons counted on /diagnostics: the image decoder's (encoding, size, data) and the model's.
 NO_OBJECTS = 'no_objects'      # no object has enough label pixels in any view
@@ -247,58 +244,6 @@ def encode(world_model, obs, min_pixels: int = 3) -> EncodedScene:
         raise EncodeError(NON_FINITE, problem)
     names = tuple(obs.object_names[int(k) - 1] for k in state.labels.tolist())
     return EncodedScene(int(obs.stamp_ns), names, latents, centers, int(state.pusher), ms, state)
-
-
-# ---------------------------------------------------------------------- /nerfdyn/latents layout
-@dataclass(frozen=True)
-class ArrayLayout:
-    """A ``std_msgs/Float32MultiArray`` without the message type: dims (label, size, stride), flat data."""
-
-    dims: tuple[tuple[str, int, int], ...]
-    data: np.ndarray          # (m * k,) float32, row-major
-    data_offset: int = 0
-
-
-def objects_label(names: Sequence[str]) -> str:
-    """``'objects:red,orange,...'``: the first dimension's label, carrying the object names in order."""
-    bad = [n for n in names if not n or ',' in n or ':' in n]
-    if bad:
-        raise ValueError(f'object names must be non-empty and free of "," and ":", got {bad}')
-    return f'{OBJECTS_LABEL}:{",".join(names)}'
-
-
-def latents_layout(latents: np.ndarray, names: Sequence[str]) -> ArrayLayout:
-    """The layout of ``/nerfdyn/latents`` for (m, k) ``latents`` of the objects ``names`` (m,).
-
-    dims = [('objects:<name_0>,...,<name_m-1>', m, m * k), ('latent', k, k)], data row-major: object j's
-    latent is ``data[j * k:(j + 1) * k]`` (the ROS MultiArrayLayout convention, data_offset 0).
-    """
-    z = np.asarray(latents, dtype=np.float32)
-    if z.ndim != 2 or z.shape[0] != len(names):
-        raise ValueError(f'latents {z.shape} for {len(names)} object names: expected (m, k) with m = names')
-    m, k = z.shape
-    return ArrayLayout(((objects_label(names), m, m * k), (LATENT_LABEL, k, k)), np.ascontiguousarray(z).reshape(-1))
-
-
-def parse_latents(dims: Sequence[tuple[str, int, int]], data: Sequence[float],
-                  data_offset: int = 0) -> tuple[tuple[str, ...], np.ndarray]:
-    """Inverse of :func:`latents_layout`: (names (m,), latents (m, k) float32) from a message's layout.
-
-    ``dims``: (label, size, stride) per dimension (``[(d.label, d.size, d.stride) for d in msg.layout.dim]``).
-    """
-    if len(dims) != 2:
-        raise ValueError(f'expected 2 dimensions (objects, latent), got {len(dims)}')
-    (label0, m, _), (label1, k, _) = dims
-    head, _, tail = label0.partition(':')
-    if head != OBJECTS_LABEL or label1 != LATENT_LABEL:
-        raise ValueError(f'dimension labels {label0!r}, {label1!r}: expected "objects:<names>" and "latent"')
-    names = tuple(tail.split(',')) if tail else ()
-    if len(names) != m:
-        raise ValueError(f'{len(names)} object names for {m} objects')
-    arr = np.asarray(data, dtype=np.float32)[data_offset:]
-    if arr.size < m * k:
-        raise ValueError(f'{arr.size} numbers for {m} x {k} latents')
-    return names, arr[: m * k].reshape(m, k)
 
 
 # ---------------------------------------------------------------------- rate limiting

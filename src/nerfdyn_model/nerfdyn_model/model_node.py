@@ -11,8 +11,8 @@ dropped, never queued) with ``WorldModel.encode_observation`` and published as:
     The (m, k) latents, row-major. ``layout.dim[0]`` = (label ``'objects:<name_0>,...,<name_m-1>'``,
     size m, stride m * k), ``layout.dim[1]`` = (label ``'latent'``, size k, stride k), data_offset 0.
     The object names (object-table names; the pusher is the table entry with role ``pusher``) ride in the
-    first dimension's label so that one message is self-contained; ``nerfdyn_model.model_io.parse_latents``
-    reads them back. Float32MultiArray has no header: the matching stamp is that of the
+    first dimension's label so that one message is self-contained; ``nerfdyn_common.latents`` defines the
+    layout and reads it back. Float32MultiArray has no header: the matching stamp is that of the
     ``/nerfdyn/object_centers`` message published right before it.
 ``/nerfdyn/object_centers`` (geometry_msgs/PoseArray, reliable, depth 10)
     Frame = the calibration's ``frame_id`` ('world'), stamp = the observation's stamp; pose j = object j's
@@ -43,15 +43,27 @@ from pathlib import Path
 
 import torch
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Float32MultiArray, Header
 
+from nerfdyn_common.calibration import Calibration, PinholeCamera, default_calibration_path
+from nerfdyn_common.latents import latents_message
+from nerfdyn_common.node_kit import (
+    CalibrationWaiter,
+    DiagnosticsPublisher,
+    Warnings,
+    declare_parameters,
+    diagnostic_status,
+    floats,
+    ints,
+    require_camera_placeholder,
+)
 from nerfdyn_common.node_runner import StartupError, guarded_publisher, run_node
+from nerfdyn_common.status import MODEL_STATUS, WARN
+from nerfdyn_common.topics import CENTERS_TOPIC, LABELS_TOPIC, LATENTS_TOPIC, RELIABLE, RENDER_TOPIC, qos_profile
 from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, load_checkpoint
 from nerfdyn_model.model_io import (
     DEFAULT_EYE,
@@ -68,40 +80,18 @@ from nerfdyn_model.model_io import (
     RenderCamera,
     RenderSpec,
     encode,
-    latents_layout,
     render_camera,
     render_to_rgb8,
     should_render,
 )
-from nerfdyn_model.world_model import WorldModel
-from nerfdyn_perception.calibration import (
-    Calibration,
-    CalibrationError,
-    CameraCalibration,
-    default_calibration_path,
-    load_calibration,
-)
+from nerfdyn_model.world_model import WorldModel, torch_device
 from nerfdyn_perception.image_codec import ImageRejected, color_fields
 from nerfdyn_perception.masks import ObjectTable, TableError, load_object_table
-from nerfdyn_perception.node_stats import ERROR, OK, WARN, RateLimiter
 from nerfdyn_perception.observation import MultiViewObservation, ObservationSynchronizer
 from nerfdyn_perception.observation_subscriber import ObservationSubscriber, SubscriberError
 
-RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CALIBRATION_RETRY_S = 0.25
+RELIABLE_QOS = qos_profile(RELIABLE)
 POLL_S = 0.05           # how often a pending observation is checked against the rate limit
-LATENTS_TOPIC = '/nerfdyn/latents'
-CENTERS_TOPIC = '/nerfdyn/object_centers'
-RENDER_TOPIC = '/nerfdyn/render'
-
-
-def _floats(lo: float, hi: float) -> dict:
-    return {'floating_point_range': [FloatingPointRange(from_value=lo, to_value=hi)]}
-
-
-def _ints(lo: int, hi: int) -> dict:
-    return {'integer_range': [IntegerRange(from_value=lo, to_value=hi, step=1)]}
-
 
 # name: (default, description, descriptor constraints); all read-only
 PARAMETERS: dict[str, tuple] = {
@@ -109,30 +99,30 @@ PARAMETERS: dict[str, tuple] = {
     'calibration_path': ('', 'calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml); cameras, image '
                              'topics and projections come from it', {}),
     'object_table_path': ('', "object table YAML, the one mask_node uses ('' = the packaged sim table)", {}),
-    'labels_topic': ('/{camera}/object_labels', 'label topic per camera (mask_node output); {camera} = '
+    'labels_topic': (LABELS_TOPIC, 'label topic per camera (mask_node output); {camera} = '
                                                 'calibration camera name', {}),
     'max_rate_hz': (2.0, 'at most this many encodings per second; older observations are dropped',
-                    _floats(0.01, 100.0)),
+                    floats(0.01, 100.0)),
     'sync_slop_s': (0.01, 'largest stamp spread (s) of the images and labels paired into one observation',
-                    _floats(0.0, 1.0)),
+                    floats(0.0, 1.0)),
     'min_pixels': (3, 'an object is encoded when it has at least this many label pixels in some view',
-                   _ints(1, 1_000_000)),
+                   ints(1, 1_000_000)),
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
-    'num_threads': (0, 'torch CPU threads (0 = torch default)', _ints(0, 256)),
+    'num_threads': (0, 'torch CPU threads (0 = torch default)', ints(0, 256)),
     'render_enabled': (True, 'publish /nerfdyn/render', {}),
-    'render_every': (1, 'render every n-th encoding', _ints(1, 1000)),
+    'render_every': (1, 'render every n-th encoding', ints(1, 1000)),
     'render_camera': (VIRTUAL, "'virtual' (render_eye, render_target, render_fov_deg) or a calibration camera "
                                'name (its K scaled to render_width x render_height)', {}),
     'render_eye': (list(DEFAULT_EYE), 'virtual camera position [x, y, z], meters, world frame', {}),
     'render_target': (list(DEFAULT_TARGET), 'point the virtual camera looks at [x, y, z], meters', {}),
-    'render_fov_deg': (DEFAULT_FOV_DEG, 'virtual camera vertical field of view, degrees', _floats(1.0, 170.0)),
-    'render_width': (DEFAULT_RENDER_SIZE[0], 'render width, pixels', _ints(1, MAX_RENDER_SIDE)),
-    'render_height': (DEFAULT_RENDER_SIZE[1], 'render height, pixels', _ints(1, MAX_RENDER_SIDE)),
+    'render_fov_deg': (DEFAULT_FOV_DEG, 'virtual camera vertical field of view, degrees', floats(1.0, 170.0)),
+    'render_width': (DEFAULT_RENDER_SIZE[0], 'render width, pixels', ints(1, MAX_RENDER_SIDE)),
+    'render_height': (DEFAULT_RENDER_SIZE[1], 'render height, pixels', ints(1, MAX_RENDER_SIDE)),
     'time_jump_tolerance_s': (1.0, 'header stamps this much (s) older than the newest seen, or the clock going '
                                    'back by this much, are a jump back in time (a looped bag): the buffers start '
-                                   'afresh, counted as time_jumps', _floats(0.001, 3600.0)),
-    'diagnostics_period': (1.0, 'seconds between /diagnostics reports', _floats(0.05, 60.0)),
-    'warn_period': (5.0, 'at most one warning per reason in this many seconds', _floats(0.0, 3600.0)),
+                                   'afresh, counted as time_jumps', floats(0.001, 3600.0)),
+    'diagnostics_period': (1.0, 'seconds between /diagnostics reports', floats(0.05, 60.0)),
+    'warn_period': (5.0, 'at most one warning per reason in this many seconds', floats(0.0, 3600.0)),
 }
 
 
@@ -140,31 +130,23 @@ def _stamp(stamp_ns: int) -> Time:
     return Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
 
 
-def _torch_device(name: str) -> str:
-    try:
-        dev = torch.device(name)
-    except RuntimeError as exc:
-        raise StartupError(f'parameter device: {name!r} is not a torch device ({exc})') from None
-    if dev.type == 'cuda' and not torch.cuda.is_available():
-        raise StartupError(f'parameter device: {name!r} but torch sees no CUDA device')
-    if dev.type not in ('cpu', 'cuda'):
-        raise StartupError(f"parameter device: expected 'cpu', 'cuda' or 'cuda:N', got {name!r}")
-    return str(dev)
-
-
 class ModelNode(Node):
     """Thin adapter around ``WorldModel`` and ``model_io``; see the module docstring for topics."""
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('model_node', **node_kwargs)
-        p = self._declare_parameters()
+        p = declare_parameters(self, PARAMETERS)
+        require_camera_placeholder('labels_topic', p['labels_topic'])   # checked again by ObservationSubscriber
+        for name in ('render_eye', 'render_target'):
+            if len(p[name]) != 3:
+                raise StartupError(f'parameter {name}: expected [x, y, z], got {list(p[name])}')
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic_format = p['labels_topic']
         self.min_pixels = p['min_pixels']
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.render_enabled, self.render_every = p['render_enabled'], p['render_every']
-        self._warnings = RateLimiter(p['warn_period'])
+        self._warn = Warnings(self, p['warn_period'])
         self.spec = RenderSpec(p['render_camera'], tuple(p['render_eye']), tuple(p['render_target']),
                                p['render_fov_deg'], p['render_width'], p['render_height'])
         self.render_cam: RenderCamera | None = None
@@ -175,7 +157,10 @@ class ModelNode(Node):
                 raise StartupError(f'render parameters: {exc}') from exc
         if p['num_threads']:
             torch.set_num_threads(p['num_threads'])
-        device = _torch_device(p['device'])
+        try:
+            device = torch_device(p['device'])
+        except ValueError as exc:
+            raise StartupError(f'parameter device: {exc}') from None
         try:
             self.table: ObjectTable = load_object_table(p['object_table_path'] or None)
         except TableError as exc:
@@ -197,36 +182,15 @@ class ModelNode(Node):
         self._centers_pub = guarded_publisher(self, PoseArray, CENTERS_TOPIC, RELIABLE_QOS)
         self._render_pub = guarded_publisher(self, Image, RENDER_TOPIC, qos_profile_sensor_data) \
             if self.render_enabled else None
-        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self._diagnostics = DiagnosticsPublisher(self)
         self.diagnostics_period = p['diagnostics_period']
         self._last_diag = time.monotonic()
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
         self.create_timer(min(POLL_S, self.gate.min_interval_s), self._encode_pending)
-        if not self._try_load_calibration():
-            self.get_logger().info(f'waiting for the calibration file {self.calibration_path}')
-            self._calib_timer = self.create_timer(CALIBRATION_RETRY_S, self._retry_calibration)
+        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up
-    def _declare_parameters(self) -> dict:
-        values = {}
-        for name, (default, doc, extra) in PARAMETERS.items():
-            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
-            values[name] = self.declare_parameter(name, default, desc).value
-        if '{camera}' not in values['labels_topic']:   # checked again (with the topics) by ObservationSubscriber
-            raise StartupError(f"labels_topic {values['labels_topic']!r} must contain {{camera}} "
-                               '(one topic per camera)')
-        for name in ('render_eye', 'render_target'):
-            if len(values[name]) != 3:
-                raise StartupError(f'parameter {name}: expected [x, y, z], got {list(values[name])}')
-        return values
-
-    def _try_load_calibration(self) -> bool:
-        if not self.calibration_path.exists():
-            return False
-        try:
-            calibration = load_calibration(self.calibration_path)
-        except CalibrationError as exc:
-            raise StartupError(str(exc)) from exc
+    def _set_up(self, calibration: Calibration) -> None:
         if self.render_enabled and self.render_cam is None:
             try:
                 self.render_cam = render_camera(self.spec, calibration)
@@ -248,25 +212,10 @@ class ModelNode(Node):
             f'{len(calibration.cameras)} cameras ({", ".join(calibration.names)}) {c0.width}x{c0.height}, labels on '
             f'{self.labels_topic_format}; at most {1.0 / self.gate.min_interval_s:.2f} Hz; render {render}; '
             f'calibration {self.calibration_path}')
-        return True
-
-    def _retry_calibration(self) -> None:
-        if self._try_load_calibration():
-            self._calib_timer.cancel()
-            self.destroy_timer(self._calib_timer)
-            return
-        ok, _ = self._warnings.allow(('calibration', 'missing'), time.monotonic())
-        if ok:
-            self.get_logger().warn(f'still waiting for the calibration file {self.calibration_path}')
 
     # ------------------------------------------------------------------ callbacks
-    def _warn(self, key: tuple, text: str) -> None:
-        emit, suppressed = self._warnings.allow(key, time.monotonic())
-        if emit:
-            more = f' ({suppressed} more since the last warning)' if suppressed else ''
-            self.get_logger().warn(text + more)
 
-    def _reject(self, cam: CameraCalibration, what: str, topic: str, exc: ImageRejected) -> None:
+    def _reject(self, cam: PinholeCamera, what: str, topic: str, exc: ImageRejected) -> None:
         self.stats.record_error(exc.reason)
         self._warn((cam.name, what, exc.reason), f'{cam.name}: dropped {what} from {topic}: {exc}; '
                                                  f'{self.stats.errors[exc.reason]} dropped for this reason so far')
@@ -313,10 +262,7 @@ class ModelNode(Node):
             pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
             poses.append(pose)   # orientation: identity (Pose's default)
         self._centers_pub.publish(PoseArray(header=header, poses=poses))
-        layout = latents_layout(scene.latents, scene.names)
-        dims = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in layout.dims]
-        self._latents_pub.publish(Float32MultiArray(layout=MultiArrayLayout(dim=dims, data_offset=layout.data_offset),
-                                                    data=layout.data))
+        self._latents_pub.publish(latents_message(scene.latents, scene.names))
 
     def _render(self, scene: EncodedScene) -> None:
         cam = self.render_cam
@@ -345,12 +291,7 @@ class ModelNode(Node):
                      'device': str(self.model.device),
                      'render_camera': self.render_cam.describe() if self.render_cam else 'off'}
             level, message, values = self.stats.report(period, self.gate.dropped, extra)
-        status = DiagnosticStatus(level=bytes([min(max(int(level), OK), ERROR)]), name='model_node', message=message,
-                                  hardware_id=str(self.model.device),
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
+        self._diagnostics.publish(diagnostic_status(MODEL_STATUS, level, message, values, str(self.model.device)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -26,6 +26,19 @@ from nerfdyn_model.dynamics import GraphState, PropagationNetwork, adjacency_fro
 from nerfdyn_model.encoder import ObjectState, bf16_autocast
 
 
+def torch_device(name: str) -> str:
+    """The torch device a node's ``device`` parameter names ('cpu', 'cuda', 'cuda:N'); ``ValueError`` else."""
+    try:
+        dev = torch.device(name)
+    except RuntimeError as exc:
+        raise ValueError(f'{name!r} is not a torch device ({exc})') from None
+    if dev.type == 'cuda' and not torch.cuda.is_available():
+        raise ValueError(f'{name!r} but torch sees no CUDA device')
+    if dev.type not in ('cpu', 'cuda'):
+        raise ValueError(f"expected 'cpu', 'cuda' or 'cuda:N', got {name!r}")
+    return str(dev)
+
+
 @dataclass
 class PusherModel:
     """The pusher as observed at encoding time, and the memo of its transformed latents.

@@ -7,9 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from nerfdyn_common.dataset import load_episode
 from nerfdyn_model.data import SceneFrame, resize_frame, scene_frames, training_sample
 from nerfdyn_perception.masks import Masker, load_object_table
-from nerfdyn_sim.dataset import load_episode
 
 
 def _dilated_union(frame: SceneFrame, view: int, pixels: int) -> np.ndarray:

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import torch
 
+from nerfdyn_common.latents import latents_layout, parse_latents
+from nerfdyn_common.status import ERROR, OK, WARN
 from nerfdyn_model.geometry import project
 from nerfdyn_model.model_io import (
     DEFAULT_RENDER_SIZE,
@@ -25,17 +27,14 @@ from nerfdyn_model.model_io import (
     ModelStats,
     RenderSpec,
     encode,
-    latents_layout,
     look_at_camera_from_world,
     look_at_projection,
-    parse_latents,
     render_camera,
     render_to_rgb8,
     should_render,
     state_problem,
     virtual_intrinsics,
 )
-from nerfdyn_perception.node_stats import ERROR, OK, WARN
 
 
 def _pixels(P: np.ndarray, points) -> tuple[np.ndarray, np.ndarray]:
@@ -109,8 +108,7 @@ def test_bad_virtual_camera_values_raise_a_clear_error(kwargs, text):
 
 
 def test_render_camera_can_be_a_calibrated_camera_scaled_to_the_render_size(tmp_path):
-    from nerfdyn_perception.calibration import load_calibration
-    from nerfdyn_sim.calibration import write_calibration
+    from nerfdyn_common.calibration import load_calibration, write_calibration
     from nerfdyn_sim.cameras import RigConfig, side_view_rig
 
     calibration = load_calibration(write_calibration(tmp_path / 'calib.yaml', side_view_rig(RigConfig())))

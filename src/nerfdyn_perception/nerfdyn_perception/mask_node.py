@@ -19,52 +19,53 @@ import sys
 import time
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
-from nerfdyn_common.node_runner import StartupError, guarded_publisher, on_clock_jump_back, run_node
-from nerfdyn_common.time_jumps import JUMP, TimeJumpDetector
-from nerfdyn_perception.calibration import (
+from nerfdyn_common.calibration import (
     Calibration,
-    CalibrationError,
-    CameraCalibration,
+    PinholeCamera,
     camera_info_problems,
     default_calibration_path,
-    load_calibration,
 )
+from nerfdyn_common.node_kit import (
+    CalibrationWaiter,
+    DiagnosticsPublisher,
+    Warnings,
+    declare_parameters,
+    diagnostic_status,
+    floats,
+    ints,
+    require_camera_placeholder,
+)
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, on_clock_jump_back, run_node
+from nerfdyn_common.status import MASK_STATUS, OK, WARN
+from nerfdyn_common.time_jumps import JUMP, TimeJumpDetector
+from nerfdyn_common.topics import LABELS_TOPIC
 from nerfdyn_perception.image_codec import ImageRejected, decode_color, label_image_cdr, parse_image_cdr
 from nerfdyn_perception.masks import MaskConfig, Masker, ObjectTable, TableError, load_object_table
-from nerfdyn_perception.node_stats import ERROR, OK, WARN, CameraStats, RateLimiter
-
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CALIBRATION_RETRY_S = 0.25
-
-
-def _floats(lo: float, hi: float) -> dict:
-    return {'floating_point_range': [FloatingPointRange(from_value=lo, to_value=hi)]}
-
+from nerfdyn_perception.node_stats import CameraStats
+from nerfdyn_perception.observation_subscriber import SubscriberError, labels_topics
 
 # name: (default, description, descriptor constraints); all read-only
 PARAMETERS: dict[str, tuple] = {
     'calibration_path': ('', 'calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml); '
                              'cameras and image topics come from it', {}),
     'object_table_path': ('', 'object table YAML (default: the packaged table matching the sim palette)', {}),
-    'labels_topic': ('/{camera}/object_labels', 'label topic per camera; {camera} = calibration camera name', {}),
+    'labels_topic': (LABELS_TOPIC, 'label topic per camera; {camera} = calibration camera name', {}),
     'morphology_kernel': (0, 'side of the median filter on the label images: odd 1..15 (1 = off), or 0 = '
                              'auto (3 for images >= 240 px on the short side, off for smaller ones)',
-                          {'integer_range': [IntegerRange(from_value=0, to_value=15, step=1)]}),
-    'diagnostics_period': (1.0, 'seconds between /diagnostics reports', _floats(0.05, 60.0)),
-    'warn_period': (5.0, 'at most one warning per camera and reason in this many seconds', _floats(0.0, 3600.0)),
+                          ints(0, 15)),
+    'diagnostics_period': (1.0, 'seconds between /diagnostics reports', floats(0.05, 60.0)),
+    'warn_period': (5.0, 'at most one warning per camera and reason in this many seconds', floats(0.0, 3600.0)),
     'time_jump_tolerance_s': (1.0, 'image stamps this much (s) older than the newest seen, or the clock going '
                                    'back by this much, are a jump back in time (counted as time_jumps)',
-                              _floats(0.001, 3600.0)),
+                              floats(0.001, 3600.0)),
     'check_camera_info': (True, 'compare each camera_info with the calibration (size, K, distortion)', {}),
     'k_tolerance': (1e-3, 'largest accepted difference per K element between camera_info and calibration',
-                    _floats(0.0, 1e6)),
+                    floats(0.0, 1e6)),
 }
 
 
@@ -73,7 +74,8 @@ class MaskNode(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('mask_node', **node_kwargs)
-        p = self._declare_parameters()
+        p = declare_parameters(self, PARAMETERS)
+        require_camera_placeholder('labels_topic', p['labels_topic'])
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic_format = p['labels_topic']
         self.diagnostics_period = p['diagnostics_period']
@@ -81,7 +83,7 @@ class MaskNode(Node):
         self.k_tolerance = p['k_tolerance']
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.time_jumps: TimeJumpDetector | None = None
-        self._warnings = RateLimiter(p['warn_period'])
+        self._warn = Warnings(self, p['warn_period'])
         try:
             config = MaskConfig(median_kernel=p['morphology_kernel'])
         except ValueError as exc:
@@ -96,36 +98,16 @@ class MaskNode(Node):
         self.labels_topics: dict[str, str] = {}
         self._label_pubs = {}
         self._last_diag = time.monotonic()
-        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diagnostics = DiagnosticsPublisher(self)
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
-        if not self._try_load_calibration():
-            self.get_logger().info(f'waiting for the calibration file {self.calibration_path}')
-            self._calib_timer = self.create_timer(CALIBRATION_RETRY_S, self._retry_calibration)
+        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up
-    def _declare_parameters(self) -> dict:
-        values = {}
-        for name, (default, doc, extra) in PARAMETERS.items():
-            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
-            values[name] = self.declare_parameter(name, default, desc).value
-        fmt = values['labels_topic']
-        if '{camera}' not in fmt:
-            raise StartupError(f'labels_topic {fmt!r} must contain {{camera}} (one topic per camera)')
-        return values
-
-    def _try_load_calibration(self) -> bool:
-        if not self.calibration_path.exists():
-            return False
+    def _set_up(self, calibration: Calibration) -> None:
         try:
-            calibration = load_calibration(self.calibration_path)
-        except CalibrationError as exc:
-            raise StartupError(str(exc)) from exc
-        topics = {}
-        for cam in calibration.cameras:
-            topic = self.labels_topic_format.replace('{camera}', cam.name)
-            if topic in (c.image_topic for c in calibration.cameras):
-                raise StartupError(f'labels topic {topic!r} of camera {cam.name!r} is also an image topic')
-            topics[cam.name] = topic
+            topics = labels_topics(calibration, self.labels_topic_format)
+        except SubscriberError as exc:
+            raise StartupError(str(exc)) from None
         self.calibration, self.labels_topics = calibration, topics
         self.time_jumps = TimeJumpDetector(calibration.names, self.jump_tolerance_ns)
         self._clock_jumps = on_clock_jump_back(self, self.jump_tolerance_ns, self._on_clock_back)
@@ -149,25 +131,10 @@ class MaskNode(Node):
             f'mask_node ready: {len(calibration.cameras)} cameras ({", ".join(calibration.names)}), '
             f'{c0.width}x{c0.height}; object table {self.table.source} ({len(self.table.entries)} entries); '
             f'labels on {self.labels_topic_format}; calibration {self.calibration_path}')
-        return True
-
-    def _retry_calibration(self) -> None:
-        if self._try_load_calibration():
-            self._calib_timer.cancel()
-            self.destroy_timer(self._calib_timer)
-            return
-        ok, _ = self._warnings.allow(('calibration', 'missing'), time.monotonic())
-        if ok:
-            self.get_logger().warn(f'still waiting for the calibration file {self.calibration_path}')
 
     # ------------------------------------------------------------------ callbacks
-    def _warn(self, camera: str, reason: str, text: str) -> None:
-        emit, suppressed = self._warnings.allow((camera, reason), time.monotonic())
-        if emit:
-            more = f' ({suppressed} more since the last warning)' if suppressed else ''
-            self.get_logger().warn(text + more)
 
-    def _on_image(self, cam: CameraCalibration, data: bytes) -> None:
+    def _on_image(self, cam: PinholeCamera, data: bytes) -> None:
         t0 = time.perf_counter()
         st = self.stats[cam.name]
         try:
@@ -175,7 +142,7 @@ class MaskNode(Node):
             img = decode_color(msg, (cam.width, cam.height))
         except ImageRejected as exc:
             st.record_rejected(exc.reason)
-            self._warn(cam.name, exc.reason, f'{cam.name}: dropped an image from {cam.image_topic}: {exc}; '
+            self._warn((cam.name, exc.reason), f'{cam.name}: dropped an image from {cam.image_topic}: {exc}; '
                                              f'{st.rejected[exc.reason]} dropped for this reason so far')
             return
         if self.time_jumps.check(cam.name, msg.stamp_ns) == JUMP:
@@ -192,12 +159,12 @@ class MaskNode(Node):
         self.get_logger().warn(f'{self.time_jumps.describe_last()}: a bag started over or a clock was reset '
                                f'({self.time_jumps.jumps} time jumps so far)')
 
-    def _on_camera_info(self, cam: CameraCalibration, msg: CameraInfo) -> None:
+    def _on_camera_info(self, cam: PinholeCamera, msg: CameraInfo) -> None:
         st = self.stats[cam.name]
         problems = camera_info_problems(cam, msg.width, msg.height, msg.k, msg.d, self.k_tolerance)
         text = '; '.join(problems) if problems else 'ok'
         if problems:
-            self._warn(cam.name, 'camera_info', f'{cam.name}: camera_info on {cam.camera_info_topic} disagrees with '
+            self._warn((cam.name, 'camera_info'), f'{cam.name}: camera_info on {cam.camera_info_topic} disagrees with '
                                                 f'the calibration {self.calibration_path}: {text}')
         st.camera_info, st.camera_info_ok = text, not problems
 
@@ -207,27 +174,20 @@ class MaskNode(Node):
         self._last_diag = now
         statuses = []
         if self.calibration is None:
-            statuses.append(self._status('mask_node', WARN, f'waiting for calibration {self.calibration_path}', {}))
+            waiting = f'waiting for calibration {self.calibration_path}'
+            statuses.append(diagnostic_status(MASK_STATUS, WARN, waiting, {}))
         else:
             for cam in self.calibration.cameras:
                 level, message, values = self.stats[cam.name].report(period)
                 values.update(image_topic=cam.image_topic, labels_topic=self.labels_topics[cam.name])
-                statuses.append(self._status(f'mask_node: {cam.name}', level, message, values, hardware_id=cam.name))
+                statuses.append(diagnostic_status(f'{MASK_STATUS}: {cam.name}', level, message, values, cam.name))
             worst = max(s.level[0] if isinstance(s.level, bytes) else s.level for s in statuses)
-            statuses.insert(0, self._status('mask_node', worst, 'ok' if worst == OK else 'see cameras', {
+            statuses.insert(0, diagnostic_status(MASK_STATUS, worst, 'ok' if worst == OK else 'see cameras', {
                 'calibration': str(self.calibration_path), 'object_table': self.table.source,
                 'time_jumps': str(self.time_jumps.jumps),
                 'morphology_kernel': str(self.masker.config.median_kernel),
                 'median_kernel_in_use': str(self.masker.config.kernel_for(cam.height, cam.width))}))
-        arr = DiagnosticArray(status=statuses)
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
-
-    @staticmethod
-    def _status(name: str, level: int, message: str, values: dict[str, str], hardware_id: str = '') -> DiagnosticStatus:
-        level = min(max(int(level), OK), ERROR)
-        return DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id,
-                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        self._diagnostics.publish(*statuses)
 
 
 def main(args: list[str] | None = None) -> int:

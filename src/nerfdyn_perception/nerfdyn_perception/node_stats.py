@@ -1,32 +1,11 @@
-"""Counters and rate limiting behind mask_node's warnings and /diagnostics (pure, testable)."""
+"""Counters behind mask_node's /diagnostics (pure, testable; levels and rate limiting: nerfdyn_common.status)."""
 
 from __future__ import annotations
 
-from collections.abc import Hashable
 from dataclasses import dataclass, field
 
+from nerfdyn_common.status import ERROR, OK, WARN
 from nerfdyn_perception.image_codec import REASONS
-
-# diagnostic_msgs/DiagnosticStatus levels (copied so this module stays free of ROS imports)
-OK, WARN, ERROR = 0, 1, 2
-
-
-@dataclass
-class RateLimiter:
-    """At most one event per key every ``period_s``; counts what it suppressed in between."""
-
-    period_s: float
-    _last: dict[Hashable, float] = field(default_factory=dict)
-    _suppressed: dict[Hashable, int] = field(default_factory=dict)
-
-    def allow(self, key: Hashable, now_s: float) -> tuple[bool, int]:
-        """(emit?, events suppressed for this key since the last emitted one)."""
-        last = self._last.get(key)
-        if last is not None and now_s - last < self.period_s:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return False, 0
-        self._last[key] = now_s
-        return True, self._suppressed.pop(key, 0)
 
 
 @dataclass

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from nerfdyn_common.calibration import Calibration
 from nerfdyn_common.time_jumps import JUMP, LEFTOVER, TimeJumpDetector
-from nerfdyn_perception.calibration import Calibration
 from nerfdyn_perception.masks import ROLES, ObjectTable
 
 

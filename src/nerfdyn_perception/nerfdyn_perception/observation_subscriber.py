@@ -37,18 +37,20 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
+from nerfdyn_common.calibration import Calibration, PinholeCamera
 from nerfdyn_common.node_runner import on_clock_jump_back
-from nerfdyn_perception.calibration import Calibration, CameraCalibration
+from nerfdyn_common.topics import LABELS_TOPIC
+from nerfdyn_common.topics import labels_topic as format_labels_topic
 from nerfdyn_perception.image_codec import BAD_SIZE, ImageRejected, decode_color, decode_labels, parse_image_cdr
 from nerfdyn_perception.masks import ObjectTable, label_problem
 from nerfdyn_perception.observation import MultiViewObservation, ObservationSynchronizer
 
-DEFAULT_LABELS_TOPIC = '/{camera}/object_labels'
+DEFAULT_LABELS_TOPIC = LABELS_TOPIC
 IMAGE, LABELS = 'an image', 'a label image'     # the ``what`` handed to ``on_reject``
 DEFAULT_JUMP_TOLERANCE_NS = 1_000_000_000
 
 ObservationCallback = Callable[[MultiViewObservation], None]
-RejectCallback = Callable[[CameraCalibration, str, str, ImageRejected], None]
+RejectCallback = Callable[[PinholeCamera, str, str, ImageRejected], None]
 
 
 class SubscriberError(ValueError):
@@ -60,7 +62,7 @@ def labels_topics(calibration: Calibration, labels_topic: str = DEFAULT_LABELS_T
     label topic is also an image topic."""
     if '{camera}' not in labels_topic:
         raise SubscriberError(f'labels_topic {labels_topic!r} must contain {{camera}} (one topic per camera)')
-    topics = {c.name: labels_topic.replace('{camera}', c.name) for c in calibration.cameras}
+    topics = {c.name: format_labels_topic(c.name, labels_topic) for c in calibration.cameras}
     image_topics = {c.image_topic for c in calibration.cameras}
     for name, topic in topics.items():
         if topic in image_topics:
@@ -138,12 +140,12 @@ class ObservationSubscriber:
             self._clock_jumps = None
 
     # ------------------------------------------------------------------ callbacks
-    def _reject(self, cam: CameraCalibration, what: str, topic: str, exc: ImageRejected) -> None:
+    def _reject(self, cam: PinholeCamera, what: str, topic: str, exc: ImageRejected) -> None:
         self.rejected[exc.reason] += 1
         if self._on_reject is not None:
             self._on_reject(cam, what, topic, exc)
 
-    def _on_image(self, cam: CameraCalibration, data: bytes) -> None:
+    def _on_image(self, cam: PinholeCamera, data: bytes) -> None:
         try:
             msg = parse_image_cdr(data)
             rgb = decode_color(msg, (cam.width, cam.height)).rgb()      # a copy: safe to queue
@@ -154,7 +156,7 @@ class ObservationSubscriber:
         self.images[cam.name] += 1
         self._emit(self.sync.add_image, cam.name, msg.stamp_ns, rgb)
 
-    def _on_labels(self, cam: CameraCalibration, data: bytes) -> None:
+    def _on_labels(self, cam: PinholeCamera, data: bytes) -> None:
         topic = self.topics[cam.name]
         try:
             msg = parse_image_cdr(data)

@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 import yaml
 
-from nerfdyn_perception.calibration import (
+from nerfdyn_common.calibration import (
     CalibrationError,
     CameraInfoMismatch,
+    calibration_dict,
     camera_info_problems,
     check_camera_info,
     load_calibration,
     parse_calibration,
+    write_calibration,
 )
-from nerfdyn_sim.calibration import calibration_dict, write_calibration
 from nerfdyn_sim.cameras import RigConfig, side_view_rig
 
 

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
+from nerfdyn_common import messages as m
+from nerfdyn_common.bag import BagWriter
 from nerfdyn_perception import hsv_tool
-from nerfdyn_sim import messages as m
-from nerfdyn_sim.bag import BagWriter
 from nerfdyn_sim.palette import OBJECT_COLORS, PUSHER_COLOR
 
 

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from nerfdyn_common.status import ERROR, OK, WARN, RateLimiter
 from nerfdyn_perception.image_codec import (
     BAD_DATA,
     BAD_ENCODING,
@@ -18,7 +19,7 @@ from nerfdyn_perception.image_codec import (
     encode_rgb,
     label_fields,
 )
-from nerfdyn_perception.node_stats import ERROR, OK, WARN, CameraStats, RateLimiter
+from nerfdyn_perception.node_stats import CameraStats
 
 RGB = np.random.default_rng(0).integers(0, 256, size=(5, 7, 3), dtype=np.uint8)
 
@@ -132,8 +133,8 @@ def test_cdr_parse_matches_rclpy(frame_id, encoding):
 
 
 def test_cdr_parse_of_sim_bytes_and_big_endian():
+    from nerfdyn_common import messages as m
     from nerfdyn_perception.image_codec import label_image_cdr, parse_image_cdr
-    from nerfdyn_sim import messages as m
 
     data = m.serialize(m.image_msg(RGB, 1_500_000_000_123, 'cam3_optical_frame'))   # rosbags' CDR (sim_node's)
     raw = parse_image_cdr(data)
@@ -154,8 +155,8 @@ def test_cdr_parse_of_sim_bytes_and_big_endian():
 
 @pytest.mark.parametrize('cut', [3, 10, 40, -1])
 def test_cdr_parse_rejects_truncated_bytes(cut):
+    from nerfdyn_common import messages as m
     from nerfdyn_perception.image_codec import parse_image_cdr
-    from nerfdyn_sim import messages as m
 
     data = m.serialize(m.image_msg(RGB, 5, 'cam0'))
     with pytest.raises(ImageRejected) as info:

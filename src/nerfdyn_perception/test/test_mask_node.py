@@ -7,7 +7,6 @@ salted with the pid (so a concurrent test run on the same machine cannot cross-t
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import os
 import time
@@ -22,10 +21,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
+from nerfdyn_common.calibration import write_calibration
 from nerfdyn_perception.image_codec import color_fields, encode_rgb, stamp_ns
 from nerfdyn_perception.mask_node import MaskNode, StartupError
 from nerfdyn_perception.masks import MaskConfig, Masker, load_object_table
-from nerfdyn_sim.calibration import write_calibration
 from nerfdyn_sim.cameras import RigConfig, side_view_rig
 from nerfdyn_sim.palette import OBJECT_COLORS, PUSHER_COLOR
 
@@ -39,7 +38,7 @@ def _domain_id() -> int:
 
 def _cameras(n: int = 2):
     prefix = f'p{os.getpid()}'
-    return [dataclasses.replace(c, name=f'{prefix}c{i}')
+    return [c.renamed(f'{prefix}c{i}')
             for i, c in enumerate(side_view_rig(RigConfig(width=W, height=H, num_cameras=n)))]
 
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerfdyn_perception.calibration import parse_calibration
+from nerfdyn_common.calibration import calibration_dict, parse_calibration
 from nerfdyn_perception.masks import load_object_table
 from nerfdyn_perception.observation import ApproximateTimeSynchronizer, MultiViewObservation, ObservationSynchronizer
-from nerfdyn_sim.calibration import calibration_dict
 from nerfdyn_sim.cameras import RigConfig, side_view_rig
 
 MS = 1_000_000

@@ -18,11 +18,12 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-MARKERS_TOPIC = '/nerfdyn/markers'
+from nerfdyn_common.cell import PUSH_HEIGHT, PUSHER_RADIUS
+
 GOALS, PLAN, CENTERS, LABELS, COMMAND = 'goals', 'plan', 'centers', 'center_labels', 'command'
 GOAL_THICKNESS = 0.002     # m: the goal boxes lie flat on the table
 CENTER_DIAMETER = 0.015
-PUSHER_DIAMETER = 0.03     # the cell's pusher (r = 1.5 cm)
+PUSHER_DIAMETER = 2 * PUSHER_RADIUS
 GRAY = (0.6, 0.6, 0.6)
 
 
@@ -42,7 +43,7 @@ def _marker(header: Header, ns: str, mid: int, kind: int, xyz: Sequence[float], 
 
 def planner_markers(stamp: Time, frame_id: str, goals: Mapping, colors: Mapping[str, Sequence[float] | None], *,
                     plan_path: np.ndarray | None = None, centers: Mapping[str, Sequence[float]] | None = None,
-                    command: Sequence[float] | None = None, push_height: float = 0.045) -> MarkerArray:
+                    command: Sequence[float] | None = None, push_height: float = PUSH_HEIGHT) -> MarkerArray:
     """The MarkerArray of one cycle.
 
     Args:

@@ -51,9 +51,10 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     from nerfdyn_planner.rrt import RRTConfig
     from nerfdyn_planner.safety import EnvelopeConfig
     from nerfdyn_planner.session import PlanningSession
-    from nerfdyn_planner.tasks import random_task
-    from nerfdyn_sim.cameras import RigConfig
-    from nerfdyn_sim.cell import CellConfig, PushingCell
+    from nerfdyn_planner.tasks import random_task, simulator
+
+    RigConfig = simulator('cameras').RigConfig
+    CellConfig, PushingCell = simulator('cell').CellConfig, simulator('cell').PushingCell
 
     _, selection = CONFIGS[config]
     task = random_task(n, seed)
@@ -274,6 +275,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.merge:
         return merge(args.merge, Path(args.out))
+    from nerfdyn_planner.tasks import SimulatorMissing, simulator
+
+    try:
+        simulator('cell')          # before the models load: say at once what is missing
+    except SimulatorMissing as exc:
+        print(f'plan_benchmark: {exc}', file=sys.stderr)
+        return 2
     import torch
     from tqdm import tqdm
 

@@ -47,31 +47,43 @@ from pathlib import Path
 import numpy as np
 import torch
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
-from nerfdyn_common.node_runner import StartupError, guarded_publisher, is_shutdown_error, run_node
-from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, default_dynamics_checkpoint
-from nerfdyn_model.world_model import WorldModel
-from nerfdyn_perception.calibration import (
-    CalibrationError,
-    CameraCalibration,
-    default_calibration_path,
-    load_calibration,
+from nerfdyn_common import cell
+from nerfdyn_common.calibration import Calibration, PinholeCamera, default_calibration_path
+from nerfdyn_common.node_kit import (
+    CalibrationWaiter,
+    DiagnosticsPublisher,
+    Warnings,
+    declare_parameters,
+    diagnostic_status,
+    floats,
+    ints,
 )
+from nerfdyn_common.node_runner import StartupError, guarded_publisher, is_shutdown_error, run_node
+from nerfdyn_common.status import PLANNER_STATUS
+from nerfdyn_common.topics import (
+    CMD_POSE_TOPIC,
+    LABELS_TOPIC,
+    LATCHED,
+    MARKERS_TOPIC,
+    PLAN_TOPIC,
+    PUSHER_POSE_TOPIC,
+    RELIABLE,
+    qos_profile,
+)
+from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, default_dynamics_checkpoint
+from nerfdyn_model.world_model import WorldModel, torch_device
 from nerfdyn_perception.image_codec import REASONS, ImageRejected
 from nerfdyn_perception.masks import LABEL_REASONS, TableError, load_object_table
-from nerfdyn_perception.node_stats import ERROR, OK, RateLimiter
-from nerfdyn_perception.observation_subscriber import DEFAULT_LABELS_TOPIC, ObservationSubscriber, SubscriberError
-from nerfdyn_planner.markers import MARKERS_TOPIC, planner_markers
+from nerfdyn_perception.observation_subscriber import ObservationSubscriber, SubscriberError
+from nerfdyn_planner.markers import planner_markers
 from nerfdyn_planner.mpc import MPCConfig
 from nerfdyn_planner.planner_logic import (
     CycleAborted,
@@ -85,24 +97,14 @@ from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession, check_margins
 from nerfdyn_planner.tasks import TaskError, load_task
 
-RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-MARKERS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the newest matters
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CMD_TOPIC = '/pusher/cmd_pose'
-PLAN_TOPIC = '/nerfdyn/plan'
-CALIBRATION_RETRY_S = 0.25
+RELIABLE_QOS = qos_profile(RELIABLE)
+MARKERS_QOS = qos_profile(RELIABLE, reliable_depth=1)   # only the newest matters
+LATCHED_QOS = qos_profile(LATCHED)
+CMD_TOPIC = CMD_POSE_TOPIC
 TICK_S = 0.1               # input checks and state-change diagnostics
 WORKER_POLL_S = 0.1
 WORKER_JOIN_S = 10.0
 DEFAULT_TASK = 'two_box_sorting.yaml'
-
-
-def _floats(lo: float, hi: float) -> dict:
-    return {'floating_point_range': [FloatingPointRange(from_value=lo, to_value=hi)]}
-
-
-def _ints(lo: int, hi: int) -> dict:
-    return {'integer_range': [IntegerRange(from_value=lo, to_value=hi, step=1)]}
 
 
 # name: (default, description, descriptor constraints); all read-only
@@ -114,67 +116,70 @@ PARAMETERS: dict[str, tuple] = {
     'object_table_path': ('', "object table YAML, the one mask_node uses ('' = the packaged sim table)", {}),
     'task_path': ('', f"box-sorting task YAML ('' = the packaged config/tasks/{DEFAULT_TASK})", {}),
     'autostart': (True, 'plan and send commands from the start (false: wait for ~/enable true)', {}),
-    'labels_topic': (DEFAULT_LABELS_TOPIC, 'label topic per camera (mask_node output); {camera} = calibration '
+    'labels_topic': (LABELS_TOPIC, 'label topic per camera (mask_node output); {camera} = calibration '
                                            'camera name', {}),
-    'pusher_pose_topic': ('/sim/pusher_pose', 'measured pusher pose, geometry_msgs/PoseStamped in frame world '
+    'pusher_pose_topic': (PUSHER_POSE_TOPIC, 'measured pusher pose, geometry_msgs/PoseStamped in frame world '
                                               "(sim_node's, or the robot bridge's on a real cell)", {}),
     'sync_slop_s': (0.01, 'largest stamp spread (s) of the images and labels paired into one observation',
-                    _floats(0.0, 1.0)),
-    'max_samples': (3000, 'LS-RRT budget: tree size per plan', _ints(1, 1_000_000)),
-    'max_seconds': (30.0, 'LS-RRT budget: seconds per plan', _floats(0.01, 3600.0)),
-    'rrt_batch': (16, 'LS-RRT expansions per batched model call', _ints(1, 4096)),
-    'seed': (0, 'LS-RRT random seed', _ints(0, 2**31 - 1)),
+                    floats(0.0, 1.0)),
+    'max_samples': (3000, 'LS-RRT budget: tree size per plan', ints(1, 1_000_000)),
+    'max_seconds': (30.0, 'LS-RRT budget: seconds per plan', floats(0.01, 3600.0)),
+    'rrt_batch': (16, 'LS-RRT expansions per batched model call', ints(1, 4096)),
+    'seed': (0, 'LS-RRT random seed', ints(0, 2**31 - 1)),
     'steer': (RRTConfig.steer, 'LS-RRT: probability that an action is steered (around, behind and through the '
-                               'object a target pushes) instead of random (0 = the paper)', _floats(0.0, 1.0)),
+                               'object a target pushes) instead of random (0 = the paper)', floats(0.0, 1.0)),
     'contact_tolerance': (RRTConfig.contact_tolerance, "LS-RRT steering: a pusher at an object's back within this "
                                                        '(m) of the push line keeps pushing, aimed back onto the line '
-                                                       '(0 = it backs off to re-align)', _floats(0.0, 0.1)),
+                                                       '(0 = it backs off to re-align)', floats(0.0, 0.1)),
     'push_rollouts': (RRTConfig.push_rollouts, 'LS-RRT: greedy push sequences (each object in turn pushed into its '
                                                'region, in several orders and aim points) rolled out in the model '
                                                'before the search; the best seeds the tree (0 = the paper)',
-                      _ints(0, 256)),
+                      ints(0, 256)),
     'push_rollout_steps': (RRTConfig.push_rollout_steps, 'LS-RRT: the longest greedy push sequence, in steps per '
-                                                         'object to push', _ints(1, 10_000)),
+                                                         'object to push', ints(1, 10_000)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '
                                          '(kept if the model says it still solves the task; else the search grows '
                                          'on from it)', {}),
     'goal_margin': (GOAL_MARGIN, 'plan for goal regions shrunk by this much (m) on each side: the model\'s centers are '
-                          '~1 cm off, and a box pushed just inside a region may be just outside', _floats(0.0, 0.1)),
+                          '~1 cm off, and a box pushed just inside a region may be just outside', floats(0.0, 0.1)),
     'hold_margin': (HOLD_MARGIN, 'while another object is out, one the model already has this far (m) inside its '
                                  'region counts as placed (its region shrunk by this, not goal_margin); at most '
-                                 'goal_margin', _floats(0.0, 0.1)),
+                                 'goal_margin', floats(0.0, 0.1)),
     'place_pusher': (True, 'put the pusher node where the robot has it (its last reached command or measured pose), '
                            'not where the images put it (they are off by up to 2 cm when boxes occlude it)', {}),
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
-                         _floats(1e-4, 1.0)),
-    'max_replans': (20, 'plans per task before giving up (no_plan)', _ints(1, 1_000_000)),
-    'max_observation_age_s': (5.0, 'no command from an observation older than this (s)', _floats(0.0, 60.0)),
+                         floats(1e-4, 1.0)),
+    'max_replans': (20, 'plans per task before giving up (no_plan)', ints(1, 1_000_000)),
+    'max_observation_age_s': (5.0, 'no command from an observation older than this (s)', floats(0.0, 60.0)),
     'command_settle_s': (0.4, 'an observation stamped less than this (s) after the last command does not show its '
-                              'effect yet and is dropped', _floats(0.0, 60.0)),
+                              'effect yet and is dropped', floats(0.0, 60.0)),
     'observation_timeout_s': (2.0, 'pause when no complete observation came for this long (s)',
-                              _floats(0.01, 3600.0)),
+                              floats(0.01, 3600.0)),
     'pusher_tolerance': (0.005, 're-anchor and replan when the settled measured pusher is farther than this (m) '
-                                'from the last command (it was not executed)', _floats(0.0, 1.0)),
-    'workspace_min': ([-0.2, -0.2], 'safety envelope: lower (x, y) corner of the workspace, m, world frame', {}),
-    'workspace_max': ([0.2, 0.2], 'safety envelope: upper (x, y) corner of the workspace, m, world frame', {}),
-    'workspace_margin': (0.0, 'safety envelope: commands stay this far (m) inside the workspace', _floats(0.0, 1.0)),
-    'push_height': (0.045, 'safety envelope: z of every command (pusher center), m', _floats(0.0, 1.0)),
-    'max_step': (0.0195, 'safety envelope: longest move (m) between commands; also the LS-RRT step. Below the '
-                         "cell's 2 cm so that a step from a measured pose is never over 2 cm from the cell's last "
-                         'target', _floats(1e-4, 0.02)),
+                                'from the last command (it was not executed)', floats(0.0, 1.0)),
+    'workspace_min': (list(cell.WORKSPACE_XY[0]), 'safety envelope: lower (x, y) corner of the workspace, m, world '
+                                                  'frame', {}),
+    'workspace_max': (list(cell.WORKSPACE_XY[1]), 'safety envelope: upper (x, y) corner of the workspace, m, world '
+                                                  'frame', {}),
+    'workspace_margin': (0.0, 'safety envelope: commands stay this far (m) inside the workspace', floats(0.0, 1.0)),
+    'push_height': (cell.PUSH_HEIGHT, 'safety envelope: z of every command (pusher center), m', floats(0.0, 1.0)),
+    'max_step': (cell.PLANNER_MAX_STEP, "safety envelope: longest move (m) between commands; also the LS-RRT step. "
+                                        "Below the cell's 2 cm (nerfdyn_common.cell.PLANNER_STEP_MARGIN) so that a "
+                                        "step from a measured pose is never over 2 cm from the cell's last target",
+                 floats(1e-4, cell.MAX_STEP)),
     'max_speed': (0.2, 'safety envelope: fastest commanded pusher motion (m/s); a command that would go faster '
-                       "is held until it may go. Below the cell's 0.25 m/s limit", _floats(1e-3, 2.0)),
-    'max_command_rate_hz': (20.0, 'safety envelope: most pusher commands per second', _floats(0.1, 1000.0)),
+                       "is held until it may go. Below the cell's 0.25 m/s limit", floats(1e-3, 2.0)),
+    'max_command_rate_hz': (20.0, 'safety envelope: most pusher commands per second', floats(0.1, 1000.0)),
     'time_jump_tolerance_s': (1.0, 'header stamps this much (s) older than the newest seen, or the clock going '
                                    'back by this much, are a jump back in time (a looped bag): the synchronizer '
-                                   'and the loop start afresh, counted as time_jumps', _floats(0.001, 3600.0)),
+                                   'and the loop start afresh, counted as time_jumps', floats(0.001, 3600.0)),
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
-    'num_threads': (0, 'torch CPU threads (0 = torch default)', _ints(0, 256)),
+    'num_threads': (0, 'torch CPU threads (0 = torch default)', ints(0, 256)),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports (and one at every state change)',
-                           _floats(0.05, 60.0)),
-    'warn_period': (5.0, 'at most one warning per reason in this many seconds', _floats(0.0, 3600.0)),
+                           floats(0.05, 60.0)),
+    'warn_period': (5.0, 'at most one warning per reason in this many seconds', floats(0.0, 3600.0)),
 }
 
 
@@ -196,24 +201,12 @@ def _stamp(seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _torch_device(name: str) -> str:
-    try:
-        dev = torch.device(name)
-    except RuntimeError as exc:
-        raise StartupError(f'parameter device: {name!r} is not a torch device ({exc})') from None
-    if dev.type == 'cuda' and not torch.cuda.is_available():
-        raise StartupError(f'parameter device: {name!r} but torch sees no CUDA device')
-    if dev.type not in ('cpu', 'cuda'):
-        raise StartupError(f"parameter device: expected 'cpu', 'cuda' or 'cuda:N', got {name!r}")
-    return str(dev)
-
-
 class PlannerNode(Node):
     """Thin adapter around ``PlanningSession`` and ``PlannerLoop``; see the module docstring."""
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('planner_node', **node_kwargs)
-        p = self._declare_parameters()
+        p = declare_parameters(self, PARAMETERS)
         try:
             self.settings = settings_from_parameters(p)
         except ValueError as exc:
@@ -228,10 +221,13 @@ class PlannerNode(Node):
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.diagnostics_period = p['diagnostics_period']
         self.frame_id = self.settings.envelope.frame_id
-        self._warnings = RateLimiter(p['warn_period'])
+        self._warn = Warnings(self, p['warn_period'])
         if p['num_threads']:
             torch.set_num_threads(p['num_threads'])
-        device = _torch_device(p['device'])
+        try:
+            device = torch_device(p['device'])
+        except ValueError as exc:
+            raise StartupError(f'parameter device: {exc}') from None
         try:
             self.table = load_object_table(p['object_table_path'] or None)
         except TableError as exc:
@@ -265,7 +261,7 @@ class PlannerNode(Node):
         # guarded: the worker thread or a callback still running while rclpy shuts down publishes nothing
         self._cmd_pub = guarded_publisher(self, PoseStamped, CMD_TOPIC, RELIABLE_QOS)
         self._plan_pub = guarded_publisher(self, PathMsg, PLAN_TOPIC, LATCHED_QOS)
-        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self._diagnostics = DiagnosticsPublisher(self)
         self._markers_pub = guarded_publisher(self, MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
         self._colors = {e.name: e.rgb for e in self.table.entries}
         self.pusher_pose_topic = p['pusher_pose_topic']
@@ -278,27 +274,12 @@ class PlannerNode(Node):
         self._published_version = -1
         self._last_diag = -math.inf
         self.create_timer(TICK_S, self._tick)
-        if not self._try_load_calibration():
-            self.get_logger().info(f'waiting for the calibration file {self.calibration_path}')
-            self._calib_timer = self.create_timer(CALIBRATION_RETRY_S, self._retry_calibration)
+        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
         self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
         self._worker.start()
 
     # ------------------------------------------------------------------ set-up
-    def _declare_parameters(self) -> dict:
-        values = {}
-        for name, (default, doc, extra) in PARAMETERS.items():
-            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
-            values[name] = self.declare_parameter(name, default, desc).value
-        return values
-
-    def _try_load_calibration(self) -> bool:
-        if not self.calibration_path.exists():
-            return False
-        try:
-            calibration = load_calibration(self.calibration_path)
-        except CalibrationError as exc:
-            raise StartupError(str(exc)) from exc
+    def _set_up(self, calibration: Calibration) -> None:
         try:
             self.observations = ObservationSubscriber(self, calibration, self.table, self.loop.offer_observation,
                                                       labels_topic=self.labels_topic, slop_ns=self.slop_ns,
@@ -315,26 +296,12 @@ class PlannerNode(Node):
             f'cameras ({", ".join(calibration.names)}) {c0.width}x{c0.height}, labels on {self.labels_topic}; '
             f'pusher pose from {self.pusher_pose_topic}; LS-RRT {s.rrt.max_samples} samples / {s.rrt.max_seconds:g} s; '
             f'step {s.envelope.max_step * 100:g} cm; {"enabled" if self.loop.enabled else "paused (call ~/enable)"}')
-        return True
-
-    def _retry_calibration(self) -> None:
-        if self._try_load_calibration():
-            self._calib_timer.cancel()
-            self.destroy_timer(self._calib_timer)
-            return
-        self._warn(('calibration', 'missing'), f'still waiting for the calibration file {self.calibration_path}')
 
     # ------------------------------------------------------------------ callbacks (executor thread)
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _warn(self, key: tuple, text: str) -> None:
-        emit, suppressed = self._warnings.allow(key, time.monotonic())
-        if emit:
-            more = f' ({suppressed} more since the last warning)' if suppressed else ''
-            self.get_logger().warn(text + more)
-
-    def _reject(self, cam: CameraCalibration, what: str, topic: str, exc: ImageRejected) -> None:
+    def _reject(self, cam: PinholeCamera, what: str, topic: str, exc: ImageRejected) -> None:
         self._warn((cam.name, what, exc.reason), f'{cam.name}: dropped {what} from {topic}: {exc}')
 
     def _on_time_jump(self, what: str) -> None:
@@ -437,12 +404,7 @@ class PlannerNode(Node):
             values.update({f'rejected_inputs_{r}': str(rejected[r]) for r in (*REASONS, *LABEL_REASONS)})
         values = {**values, 'task': self.task.name, 'pusher_pose_topic': self.pusher_pose_topic,
                   'device': str(self.model.device)}
-        status = DiagnosticStatus(level=bytes([min(max(int(level), OK), ERROR)]), name='planner_node',
-                                  message=message, hardware_id=str(self.model.device),
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
+        self._diagnostics.publish(diagnostic_status(PLANNER_STATUS, level, message, values, str(self.model.device)))
 
     def destroy_node(self) -> None:
         """Stop the worker (its cycle is aborted within one model call) before the node goes."""

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from nerfdyn_common import cell
 from nerfdyn_planner.tasks import Task
 
 NODE_SELECTION = ('nearest', 'random')
@@ -41,7 +42,7 @@ class RRTConfig:
     max_samples: int = 3000
     max_seconds: float = 60.0
     batch: int = 16
-    step: float = 0.02
+    step: float = cell.MAX_STEP
     directions: int = 16                  # actions point in one of these directions (0: any angle)
     steer: float = 0.9                    # P(the action is steered instead of random): toward the target's
                                           # pusher position, or, for a goal-biased target, around and behind
@@ -72,8 +73,8 @@ class RRTConfig:
     clearance: float = 0.015              # m: steered moves round an object keep this gap (footprint models)
     pusher_weight: float = 0.5            # weight of the pusher's coordinates in the metric d
     node_selection: str = 'nearest'       # 'random': the paper's control-tree baseline
-    workspace_min: tuple[float, float] = (-0.2, -0.2)
-    workspace_max: tuple[float, float] = (0.2, 0.2)
+    workspace_min: tuple[float, float] = cell.WORKSPACE_XY[0]
+    workspace_max: tuple[float, float] = cell.WORKSPACE_XY[1]
     pusher_margin: float = 0.02           # the pusher stays this far inside the workspace
     object_margin: float = 0.04           # children with a predicted object center closer than this (m) to the
                                           # workspace border are pruned: there the pusher has no room behind it

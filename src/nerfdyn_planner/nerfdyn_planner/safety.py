@@ -5,10 +5,10 @@ shrunk) workspace footprint, at the push height, at most one step (2 cm) from th
 command, within the pusher's speed and command-rate limits (``admit`` holds a command that comes too
 soon until it may go, at most one step's time), and computed from an observation that is neither
 missing nor stale. The geometric part is
-``nerfdyn_sim.commands.validate_command``, the same function the simulator runs on every command it
+``nerfdyn_common.commands.validate_command``, the same function the simulator runs on every command it
 receives, so the planner never publishes a command the simulator would reject for geometry.
 
-Pure module: numpy and ``nerfdyn_sim.commands`` (numpy only) — no rclpy, no pybullet.
+Pure module: numpy and ``nerfdyn_common.commands`` (numpy only) — no rclpy, no pybullet.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nerfdyn_common.speed_limits import SPEED_REASONS, TOO_FAST, TOO_FREQUENT, SpeedLimiter, SpeedLimits
-from nerfdyn_sim.commands import (
+from nerfdyn_common import cell
+from nerfdyn_common.commands import (
     NON_FINITE,
     OFF_PUSH_HEIGHT,
     OUTSIDE_WORKSPACE,
@@ -32,6 +32,8 @@ from nerfdyn_sim.commands import (
     RejectionCounter,
     validate_command,
 )
+from nerfdyn_common.speed_limits import SPEED_REASONS, TOO_FAST, TOO_FREQUENT, SpeedLimiter, SpeedLimits
+from nerfdyn_common.topics import WORLD_FRAME
 
 NO_REFERENCE = 'no_reference'              # neither an accepted command nor a measured pusher position yet
 NO_OBSERVATION = 'no_observation'          # the command was not computed from any observation
@@ -63,9 +65,7 @@ __all__ = [
 class EnvelopeConfig:
     """Limits of the safety envelope (meters, seconds).
 
-    The defaults equal ``nerfdyn_sim.cell.CellConfig``'s (workspace footprint, push height, step);
-    they are repeated here because importing ``nerfdyn_sim.cell`` imports pybullet, and a test checks
-    that both stay equal.
+    The defaults are the cell's (``nerfdyn_common.cell``: workspace footprint, push height, step).
 
     Attributes:
         workspace_min, workspace_max: (x, y) corners of the workspace footprint in the world frame.
@@ -86,15 +86,15 @@ class EnvelopeConfig:
             the 1e-6 m the simulator allows, so the envelope is never looser than the simulator.
     """
 
-    workspace_min: tuple[float, float] = (-0.2, -0.2)
-    workspace_max: tuple[float, float] = (0.2, 0.2)
+    workspace_min: tuple[float, float] = cell.WORKSPACE_XY[0]
+    workspace_max: tuple[float, float] = cell.WORKSPACE_XY[1]
     margin: float = 0.0
-    push_height: float = 0.045
+    push_height: float = cell.PUSH_HEIGHT
     height_tolerance: float = 0.005
-    max_step: float = 0.02
+    max_step: float = cell.MAX_STEP
     max_observation_age_s: float = 5.0
     max_clock_skew_s: float = 0.1
-    frame_id: str = 'world'
+    frame_id: str = WORLD_FRAME
     step_tolerance: float = 1e-9
     max_speed: float = 0.2
     max_rate_hz: float = 20.0

@@ -15,6 +15,7 @@ with the last axis (x, y[, z]); z is ignored.
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,12 +25,31 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from nerfdyn_common.cell import PUSHER_RADIUS, WORKSPACE_XY
+
 if TYPE_CHECKING:   # the simulator imports pybullet: only for type hints here
     from nerfdyn_sim.cell import CellConfig, Scene
 
-DEFAULT_WORKSPACE: tuple[tuple[float, float], tuple[float, float]] = ((-0.2, -0.2), (0.2, 0.2))
-PUSHER_RADIUS = 0.015     # nerfdyn_sim.cell.CellConfig.pusher_radius (a test keeps them equal)
+DEFAULT_WORKSPACE: tuple[tuple[float, float], tuple[float, float]] = WORKSPACE_XY
 PUSH_CLEARANCE = 0.005    # gap between pusher and box when the pusher sits behind the box
+
+class SimulatorMissing(ImportError):
+    """A tool that drives the simulator runs where nerfdyn_sim or pybullet is not installed."""
+
+
+def simulator(module: str) -> Any:
+    """``nerfdyn_sim.<module>``, imported now; ``SimulatorMissing`` saying what to install if it cannot be.
+
+    The planner installs without the simulator (a real cell has none); only random tasks, ``Task.to_scene``
+    and plan_benchmark need it.
+    """
+    try:
+        return importlib.import_module(f'nerfdyn_sim.{module}')
+    except ImportError as exc:
+        raise SimulatorMissing(f'this needs the simulator: the nerfdyn_sim package with pybullet '
+                               f'(missing: {exc.name or exc}); build nerfdyn_sim in the workspace and '
+                               f'pip install pybullet') from exc
+
 
 _TASK_KEYS = {'name', 'workspace', 'goals', 'initial'}
 _REGION_KEYS = {'xmin', 'ymin', 'xmax', 'ymax'}
@@ -255,7 +275,7 @@ class Task:
         Box heights, the pusher's size and the push height come from ``config`` (default
         ``CellConfig()``); colors from the sim palette, so object names must be palette colors.
         """
-        from nerfdyn_sim.cell import scene_from_layout
+        scene_from_layout = simulator('cell').scene_from_layout
 
         if self.initial is None:
             raise TaskError(f'task {self.name!r} has no initial scene')
@@ -400,8 +420,8 @@ def random_task(num_objects: int, seed: int, workspace=DEFAULT_WORKSPACE, region
     Raises:
         TaskError: bad arguments, or no such task found in ``max_scene_tries`` scenes.
     """
-    from nerfdyn_sim.cell import CellConfig, sample_scene
-    from nerfdyn_sim.palette import MAX_OBJECTS
+    sim_cell, palette = simulator('cell'), simulator('palette')
+    CellConfig, sample_scene, MAX_OBJECTS = sim_cell.CellConfig, sim_cell.sample_scene, palette.MAX_OBJECTS
 
     if isinstance(num_objects, bool) or not isinstance(num_objects, int | np.integer) \
             or not 1 <= num_objects <= MAX_OBJECTS:

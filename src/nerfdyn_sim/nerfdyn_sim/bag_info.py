@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from nerfdyn_sim.dataset import load_episode
+from nerfdyn_common.dataset import load_episode
 
 
 def summarize(bag: str) -> dict:

@@ -13,8 +13,9 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
+from nerfdyn_common import cell
+from nerfdyn_common.commands import CommandLimits, validate_command
 from nerfdyn_sim.cameras import PinholeCamera, RigConfig, gl_view_from_camera, side_view_rig
-from nerfdyn_sim.commands import CommandLimits, validate_command
 from nerfdyn_sim.palette import MAX_OBJECTS, OBJECT_COLORS, PUSHER_COLOR
 
 PANDA_EE_LINK = 11  # panda_grasptarget in pybullet_data's franka_panda/panda.urdf
@@ -30,17 +31,17 @@ class CellConfig:
     parameters each (length, width, x, y, yaw); their height is fixed.
     """
 
-    workspace_min: tuple[float, float, float] = (-0.2, -0.2, 0.0)
-    workspace_max: tuple[float, float, float] = (0.2, 0.2, 0.1)
+    workspace_min: tuple[float, float, float] = cell.WORKSPACE_MIN
+    workspace_max: tuple[float, float, float] = cell.WORKSPACE_MAX
     box_half_extent_range: tuple[float, float] = (0.015, 0.04)
     box_height: float = 0.05
     box_mass: float = 0.3
     placement_margin: float = 0.03   # box footprint stays this far inside the workspace at reset
     placement_gap: float = 0.01      # minimum clearance between sampled objects
-    pusher_radius: float = 0.015
+    pusher_radius: float = cell.PUSHER_RADIUS
     pusher_length: float = 0.08
-    push_height: float = 0.045       # z of the pusher's center: bottom 5 mm above the table
-    max_step: float = 0.02           # longest allowed pusher move per command
+    push_height: float = cell.PUSH_HEIGHT
+    max_step: float = cell.MAX_STEP
     push_speed: float = 0.1          # m/s while executing a command
     lateral_friction: float = 0.5
     time_step: float = 1.0 / 240.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import yaml
 
-from nerfdyn_sim import messages as m
+from nerfdyn_common import messages as m
 from nerfdyn_sim.cell import PushingCell, Scene
 from nerfdyn_sim.palette import OBJECT_COLORS, PUSHER_COLOR
 

@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from nerfdyn_sim.bag import BagWriter
-from nerfdyn_sim.calibration import calibration_dict
+from nerfdyn_common.bag import BagWriter
+from nerfdyn_common.calibration import calibration_dict
+from nerfdyn_common.commands import CommandLimits, validate_command
+from nerfdyn_common.messages import cell_topics
 from nerfdyn_sim.cameras import RigConfig
 from nerfdyn_sim.cell import CellConfig, PushingCell
 from nerfdyn_sim.cell_messages import (
@@ -32,8 +34,6 @@ from nerfdyn_sim.cell_messages import (
     palette_object_table,
     scene_message,
 )
-from nerfdyn_sim.commands import CommandLimits, validate_command
-from nerfdyn_sim.messages import cell_topics
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000   # fixed start time: same seed, same bag bytes
 EPISODE_SPACING_NS = 3600 * 1_000_000_000

@@ -20,11 +20,11 @@ import yaml
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from nerfdyn_common.bag import BagWriter
+from nerfdyn_common.calibration import default_calibration_path
+from nerfdyn_common.messages import MARKER_ARRAY, MARKERS_TOPIC, RELIABLE, TopicSpec, cell_topics
 from nerfdyn_common.node_runner import ignore_stop_signals
-from nerfdyn_sim.bag import BagWriter
-from nerfdyn_sim.calibration import default_calibration_path
-from nerfdyn_sim.messages import MARKER_ARRAY, MARKERS_TOPIC, RELIABLE, TopicSpec, cell_topics
-from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
+from nerfdyn_common.topics import qos_profile, rclpy_message_class
 
 
 class Recorder(Node):

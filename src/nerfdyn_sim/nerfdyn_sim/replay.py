@@ -29,10 +29,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
+from nerfdyn_common import messages as m
+from nerfdyn_common.dataset import iter_messages, list_topics
 from nerfdyn_common.node_runner import StopSignals, guarded_publisher, shut_down
-from nerfdyn_sim import messages as m
-from nerfdyn_sim.dataset import iter_messages, list_topics
-from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
+from nerfdyn_common.topics import qos_profile, rclpy_message_class
 
 
 def qos_for(topic: str, msgtype: str):

@@ -17,13 +17,16 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from nerfdyn_common import messages as m
+from nerfdyn_common.calibration import default_calibration_path, write_calibration
+from nerfdyn_common.commands import WRONG_FRAME, RejectionCounter
+from nerfdyn_common.node_kit import DiagnosticsPublisher, declare_parameters, diagnostic_status, floats, ints
 from nerfdyn_common.node_runner import guarded_publisher, run_node
 from nerfdyn_common.speed_limits import (
     DEFAULT_MAX_RATE_HZ,
@@ -32,16 +35,13 @@ from nerfdyn_common.speed_limits import (
     SpeedLimiter,
     SpeedLimits,
 )
-from nerfdyn_sim import messages as m
-from nerfdyn_sim.calibration import default_calibration_path, write_calibration
+from nerfdyn_common.status import OK, SIM_STATUS, WARN
+from nerfdyn_common.topics import qos_profile, rclpy_message_class
 from nerfdyn_sim.cameras import RigConfig
 from nerfdyn_sim.cell import CellConfig, PushingCell, scene_from_layout
 from nerfdyn_sim.cell_messages import camera_messages, ground_truth_messages, scene_message
-from nerfdyn_sim.commands import WRONG_FRAME, RejectionCounter
 from nerfdyn_sim.palette import MAX_OBJECTS
-from nerfdyn_sim.ros_types import qos_profile, rclpy_message_class
 
-RELIABLE_QOS = qos_profile(m.RELIABLE)
 # commands are kept, not dropped, while a step executes: every one is judged and counted
 COMMAND_QUEUE_DEPTH = 1000
 MUTED_CAMERAS = 'muted_cameras'
@@ -57,27 +57,22 @@ def load_layout(path: str) -> dict:
     return layout
 
 
-def _int_range(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
-
-
 # name: (default, description, descriptor constraints); all read-only (muted_cameras, below, is not)
 PARAMETERS: dict[str, tuple] = {
-    'rate_hz': (10.0, 'camera frame rate (Hz)',
-                dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=120.0)])),
-    'image_width': (64, 'image width (pixels)', dict(integer_range=_int_range(8, 4096))),
-    'image_height': (64, 'image height (pixels)', dict(integer_range=_int_range(8, 4096))),
-    'num_objects': (4, 'boxes in the scene besides the pusher', dict(integer_range=_int_range(0, MAX_OBJECTS))),
+    'rate_hz': (10.0, 'camera frame rate (Hz)', floats(0.1, 120.0)),
+    'image_width': (64, 'image width (pixels)', ints(8, 4096)),
+    'image_height': (64, 'image height (pixels)', ints(8, 4096)),
+    'num_objects': (4, 'boxes in the scene besides the pusher', ints(0, MAX_OBJECTS)),
     'seed': (0, 'scene seed; /sim/reset k uses seed + k', {}),
     'show_panda': (False, 'render the Franka Panda holding the pusher (about 20 ms per view)', {}),
     'publish_ground_truth': (True, 'publish /sim/object_poses and /sim/pusher_pose', {}),
     'calibration_path': ('', 'where to write the calibration YAML (default $ROS_HOME/nerfdyn/calibration.yaml)', {}),
     'max_speed': (DEFAULT_MAX_SPEED, 'fastest pusher motion (m/s) a command may ask for since the previous one; '
                                      'a faster command is rejected and counted (too_fast)',
-                  dict(floating_point_range=[FloatingPointRange(from_value=0.001, to_value=2.0)])),
+                  floats(0.001, 2.0)),
     'max_command_rate_hz': (DEFAULT_MAX_RATE_HZ, 'most pusher commands per second; more are rejected and counted '
                                                  '(too_frequent)',
-                            dict(floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0)])),
+                            floats(0.1, 1000.0)),
     'scene_path': ('', "YAML whose 'initial' section (a planner task file) or whole content is the scene layout to "
                        "build instead of a random one; /sim/reset rebuilds it", {}),
 }
@@ -114,7 +109,7 @@ class SimNode(Node):
             msg_class = rclpy_message_class(topic.msgtype)
             # guarded: a frame still being published while rclpy shuts down sends nothing (and raises nothing)
             self._cell_publishers[topic.name] = guarded_publisher(self, msg_class, topic.name, qos)
-        self._diag_pub = guarded_publisher(self, DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self._diagnostics = DiagnosticsPublisher(self)
         self.create_subscription(PoseStamped, m.CMD_POSE_TOPIC, self._on_command,
                                  qos_profile(m.RELIABLE, reliable_depth=COMMAND_QUEUE_DEPTH))
         self.create_service(Trigger, '/sim/reset', self._on_reset)
@@ -130,10 +125,7 @@ class SimNode(Node):
             f'{"shown" if p["show_panda"] else "hidden"}; calibration written to {self.calibration_path}')
 
     def _declare_parameters(self) -> dict:
-        values = {}
-        for name, (default, doc, extra) in PARAMETERS.items():
-            desc = ParameterDescriptor(description=doc, read_only=True, **extra)
-            values[name] = self.declare_parameter(name, default, desc).value
+        values = declare_parameters(self, PARAMETERS)
         # Declared by type and then set to [] (an empty list literal would be typed as a byte array).
         muted = self.declare_parameter(MUTED_CAMERAS, Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             description='fault injection, changeable at run time and read every frame: cameras (e.g. [cam2]) '
@@ -217,20 +209,15 @@ class SimNode(Node):
     def _publish(self, topic: str, data: bytes) -> None:
         pub = self._cell_publishers.get(topic)
         if pub is not None:
-            pub.publish(data)   # CDR bytes from nerfdyn_sim.messages: the same bytes datagen writes
+            pub.publish(data)   # CDR bytes from nerfdyn_common.messages: the same bytes datagen writes
 
     def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name='sim_node: pusher commands', hardware_id='pybullet')
         rejected = self.counter.total_rejected
-        status.level = DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK
-        status.message = f'{rejected} commands rejected' if rejected else 'all commands accepted'
+        message = f'{rejected} commands rejected' if rejected else 'all commands accepted'
         speed = {r: self.counter.rejected.get(r, 0) for r in SPEED_REASONS}
         values = {**self.counter.summary(), **speed, 'frames_published': self.frames_published, 'resets': self.resets,
                   MUTED_CAMERAS: ','.join(sorted(self.muted_cameras()))}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
+        self._diagnostics.publish(diagnostic_status(SIM_STATUS, WARN if rejected else OK, message, values, 'pybullet'))
 
     def destroy_node(self) -> None:
         self.cell.close()

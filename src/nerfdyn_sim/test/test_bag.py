@@ -8,9 +8,9 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from nerfdyn_sim import messages as m
+from nerfdyn_common import messages as m
+from nerfdyn_common.dataset import CorruptBagError, iter_messages, load_episode
 from nerfdyn_sim.datagen import DatagenConfig, generate
-from nerfdyn_sim.dataset import CorruptBagError, iter_messages, load_episode
 
 
 @pytest.fixture(scope='module')
@@ -145,7 +145,7 @@ def test_missing_bag_and_empty_directory(tmp_path):
 
 
 def test_restamp_cdr_moves_the_header_stamp_and_keeps_the_rest():
-    from nerfdyn_sim import messages as m
+    from nerfdyn_common import messages as m
 
     data = m.serialize(m.pose_stamped_msg([0.1, 0.2, 0.045], 1_700_000_000_250_000_000))
     out = m.deserialize(m.restamp_cdr(data, m.POSE_STAMPED, lambda t: t + 5_000_000_000), m.POSE_STAMPED)

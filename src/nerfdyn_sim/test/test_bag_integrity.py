@@ -14,9 +14,9 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from rclpy.serialization import deserialize_message
 
+from nerfdyn_common.dataset import CorruptBagError, iter_messages, load_episode
 from nerfdyn_sim import bag_info
 from nerfdyn_sim.datagen import DatagenConfig, generate
-from nerfdyn_sim.dataset import CorruptBagError, iter_messages, load_episode
 
 
 @pytest.fixture(scope='module')

@@ -4,7 +4,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from nerfdyn_sim.calibration import calibration_dict, cameras_from_dict
+from nerfdyn_common.calibration import calibration_dict, parse_calibration
 from nerfdyn_sim.cameras import (
     RigConfig,
     gl_view_from_camera,
@@ -80,7 +80,7 @@ def test_projected_points_land_on_segmentation_centroids(size):
 
 def test_calibration_round_trip_and_scaling():
     cams = side_view_rig(RigConfig(width=640, height=480))
-    back = cameras_from_dict(calibration_dict(cams))
+    back = parse_calibration(calibration_dict(cams)).cameras
     for a, b in zip(cams, back, strict=True):
         np.testing.assert_allclose(a.projection, b.projection, atol=1e-9)
     small = cams[0].scaled(64, 48)

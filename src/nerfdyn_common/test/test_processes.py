@@ -1,4 +1,4 @@
-"""``nerfdyn_sim.processes``' group spawning and stopping, which the launcher and the graph tests share."""
+"""``nerfdyn_common.processes``' group spawning and stopping, which the launcher and the graph tests share."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from nerfdyn_sim.processes import Proc, start_in_group, stop_groups
+from nerfdyn_common.processes import Proc, start_in_group, stop_groups
 
 POLITE = 'trap "exit 0" INT; while :; do sleep 0.05; done'      # exits 0 on SIGINT
 DEAF = 'trap "" INT; while :; do sleep 0.05; done'              # SIGINT ignored, SIGTERM kills

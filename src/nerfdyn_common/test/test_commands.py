@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nerfdyn_sim.commands import CommandLimits, RejectionCounter, validate_command
+from nerfdyn_common.commands import CommandLimits, RejectionCounter, validate_command
 
 LIMITS = CommandLimits(workspace_min=(-0.2, -0.2), workspace_max=(0.2, 0.2), push_height=0.045, max_step=0.02)
 HERE = np.array([0.0, 0.0, 0.045])

@@ -1,7 +1,7 @@
-"""Camera calibration YAML: loading, validation, camera matrices, and the check against camera_info.
+"""The calibration YAML (one reader, one writer), the camera class, and the check against camera_info.
 
-Pure module (numpy + PyYAML, no rclpy). Format (written by ``nerfdyn_sim.calibration``; the same
-file describes a real cell)::
+Pure module (numpy + PyYAML, no rclpy). ``sim_node`` writes the file with ``write_calibration``; on a real
+cell it is written by hand or by a calibration tool. Format::
 
     frame_id: world
     cameras:
@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nerfdyn_common.topics import WORLD_FRAME, camera_info_topic, image_topic
+
 _CAMERA_KEYS = {'name', 'image_topic', 'camera_info_topic', 'width', 'height', 'K', 'world_from_camera'}
 _POSE_KEYS = {'translation', 'rotation'}
 # ROS 2 topic names: tokens of [A-Za-z0-9_] separated by '/', optionally absolute or '~'-prefixed.
@@ -49,33 +51,40 @@ class CameraInfoMismatch(CalibrationError):
 
 
 @dataclass(frozen=True)
-class CameraCalibration:
-    """One calibrated camera.
+class PinholeCamera:
+    """One calibrated, ideal (undistorted) pinhole camera: the only camera class of the project.
 
     Attributes:
         name: camera name, e.g. ``cam0``.
-        image_topic, camera_info_topic: where its driver publishes.
         width, height: image size in pixels.
         K: (3, 3) intrinsics (pixel-center convention: pixel (u, v) covers [u - 0.5, u + 0.5]).
         world_from_camera: (4, 4) rigid transform, OpenCV camera frame to ``frame_id``.
+        image_topic, camera_info_topic: where its driver publishes ('' = the cell's names for ``name``).
     """
 
     name: str
-    image_topic: str
-    camera_info_topic: str
     width: int
     height: int
     K: np.ndarray
     world_from_camera: np.ndarray
+    image_topic: str = ''
+    camera_info_topic: str = ''
+
+    def __post_init__(self) -> None:
+        # frozen: the defaults are filled in once, here
+        if not self.image_topic:
+            object.__setattr__(self, 'image_topic', image_topic(self.name))
+        if not self.camera_info_topic:
+            object.__setattr__(self, 'camera_info_topic', camera_info_topic(self.name))
+
+    def renamed(self, name: str) -> PinholeCamera:
+        """The same camera under another name, on that name's default topics."""
+        return PinholeCamera(name, self.width, self.height, self.K.copy(), self.world_from_camera.copy())
 
     @property
     def camera_from_world(self) -> np.ndarray:
         """(4, 4) inverse of ``world_from_camera``."""
-        R, t = self.world_from_camera[:3, :3], self.world_from_camera[:3, 3]
-        out = np.eye(4)
-        out[:3, :3] = R.T
-        out[:3, 3] = -R.T @ t
-        return out
+        return invert_rigid(self.world_from_camera)
 
     @property
     def projection(self) -> np.ndarray:
@@ -85,12 +94,13 @@ class CameraCalibration:
     def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) world points -> (N, 2) pixels (u = column, v = row) and (N,) camera-frame depth."""
         pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-        uvw = pts @ self.projection[:, :3].T + self.projection[:, 3]
+        cam = pts @ self.camera_from_world[:3, :3].T + self.camera_from_world[:3, 3]
+        uvw = cam @ self.K.T
         with np.errstate(divide='ignore', invalid='ignore'):
             uv = uvw[:, :2] / uvw[:, 2:3]
-        return uv, uvw[:, 2]
+        return uv, cam[:, 2]
 
-    def scaled(self, width: int, height: int) -> CameraCalibration:
+    def scaled(self, width: int, height: int) -> PinholeCamera:
         """The same camera resized to ``width`` x ``height`` (K scaled about the continuous pixel grid)."""
         sx, sy = width / self.width, height / self.height
         K = self.K.copy()
@@ -100,8 +110,47 @@ class CameraCalibration:
         # Pixel-center convention: scale the continuous coordinate (index + 0.5), then shift back.
         K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
         K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-        return CameraCalibration(self.name, self.image_topic, self.camera_info_topic, int(width), int(height), K,
-                                 self.world_from_camera.copy())
+        return PinholeCamera(self.name, int(width), int(height), K, self.world_from_camera.copy(),
+                             self.image_topic, self.camera_info_topic)
+
+
+def invert_rigid(T: np.ndarray) -> np.ndarray:
+    """Inverse of a (4, 4) rigid transform."""
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) unit quaternion of a (3, 3) rotation matrix (w >= 0)."""
+    R = np.asarray(R, dtype=np.float64)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i] = 0.25 * s
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[3] >= 0 else -q
+
+
+def matrix_from_quaternion(q) -> np.ndarray:
+    """(3, 3) rotation matrix of an (x, y, z, w) quaternion (normalized first)."""
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 @dataclass(frozen=True)
@@ -109,14 +158,14 @@ class Calibration:
     """All cameras of the cell (view order = file order)."""
 
     frame_id: str
-    cameras: tuple[CameraCalibration, ...]
+    cameras: tuple[PinholeCamera, ...]
     source: str = '<calibration>'
 
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(c.name for c in self.cameras)
 
-    def camera(self, name: str) -> CameraCalibration:
+    def camera(self, name: str) -> PinholeCamera:
         for c in self.cameras:
             if c.name == name:
                 return c
@@ -180,18 +229,13 @@ def _parse_pose(value: Any, where: str) -> np.ndarray:
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_NORM_TOL:
         raise CalibrationError(f'{where}.rotation: quaternion [qx, qy, qz, qw] must have unit norm, got {norm:.6g}')
-    x, y, z, w = q / norm
     T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
+    T[:3, :3] = matrix_from_quaternion(q / norm)
     T[:3, 3] = t
     return T
 
 
-def _parse_camera(d: Any, index: int, source: str) -> CameraCalibration:
+def _parse_camera(d: Any, index: int, source: str) -> PinholeCamera:
     where = f'{source}: cameras[{index}]'
     if not isinstance(d, dict):
         raise CalibrationError(f'{where}: expected a mapping, got {type(d).__name__}')
@@ -208,7 +252,7 @@ def _parse_camera(d: Any, index: int, source: str) -> CameraCalibration:
         raise CalibrationError(f'{where}: missing field(s) {missing}')
     width = _positive_int(d['width'], f'{where}: width')
     height = _positive_int(d['height'], f'{where}: height')
-    return CameraCalibration(
+    return PinholeCamera(
         name=name,
         image_topic=_topic(d['image_topic'], f'{where}: image_topic'),
         camera_info_topic=_topic(d['camera_info_topic'], f'{where}: camera_info_topic'),
@@ -263,8 +307,43 @@ def default_calibration_path() -> Path:
     return Path(ros_home) / 'nerfdyn' / 'calibration.yaml'
 
 
+# ---------------------------------------------------------------------- writing
+def calibration_dict(cameras: Sequence[PinholeCamera], frame_id: str = WORLD_FRAME) -> dict:
+    """The calibration document of ``cameras`` (what ``parse_calibration`` reads back)."""
+    entries = []
+    for c in cameras:
+        T = c.world_from_camera
+        entries.append({
+            'name': c.name,
+            'image_topic': c.image_topic,
+            'camera_info_topic': c.camera_info_topic,
+            'width': int(c.width),
+            'height': int(c.height),
+            'K': [float(v) for v in c.K.reshape(-1)],
+            'world_from_camera': {
+                'translation': [float(v) for v in T[:3, 3]],
+                'rotation': [float(v) for v in quaternion_from_matrix(T[:3, :3])],
+            },
+        })
+    return {'frame_id': frame_id, 'cameras': entries}
+
+
+def calibration_yaml(cameras: Sequence[PinholeCamera], frame_id: str = WORLD_FRAME) -> str:
+    return yaml.safe_dump(calibration_dict(cameras, frame_id), sort_keys=False)
+
+
+def write_calibration(path: str | os.PathLike, cameras: Sequence[PinholeCamera], frame_id: str = WORLD_FRAME) -> Path:
+    """Write atomically (readers never see a half-written file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + '.tmp')
+    tmp.write_text(calibration_yaml(cameras, frame_id))
+    os.replace(tmp, path)
+    return path
+
+
 # ---------------------------------------------------------------------- live camera_info
-def camera_info_problems(camera: CameraCalibration, width: int, height: int, k: Sequence[float],
+def camera_info_problems(camera: PinholeCamera, width: int, height: int, k: Sequence[float],
                          d: Sequence[float] = (), k_tolerance: float = 1e-3) -> list[str]:
     """What disagrees between the calibration and a camera_info's fields (empty list: consistent).
 
@@ -293,7 +372,7 @@ def camera_info_problems(camera: CameraCalibration, width: int, height: int, k: 
     return problems
 
 
-def check_camera_info(camera: CameraCalibration, width: int, height: int, k: Sequence[float],
+def check_camera_info(camera: PinholeCamera, width: int, height: int, k: Sequence[float],
                       d: Sequence[float] = (), k_tolerance: float = 1e-3) -> None:
     """Raise ``CameraInfoMismatch`` naming the camera if its camera_info disagrees with the calibration."""
     problems = camera_info_problems(camera, width, height, k, d, k_tolerance)

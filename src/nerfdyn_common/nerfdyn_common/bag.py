@@ -21,7 +21,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import McapWriter
 
-from nerfdyn_sim.messages import TYPESTORE, TopicSpec
+from nerfdyn_common.messages import TYPESTORE, TopicSpec
 
 SIDECAR = 'nerfdyn.yaml'
 CUSTOM_DATA_KEY = 'nerfdyn'
