@@ -49,6 +49,7 @@ class PlannerKey(StrEnum):
     ENABLED = 'enabled'                    # 'true' / 'false'
     COMMANDS_SENT = 'commands_sent'
     REJECTED = 'rejected'                  # by the safety envelope; per reason: rejected_<reason>
+    HELD_FOR_SPEED = 'held_for_speed'      # commands the envelope delayed to keep the speed limits
     REPLANS = 'replans'
     PLANS_PUBLISHED = 'plans_published'
     LAST_PLANNING_S = 'last_planning_s'

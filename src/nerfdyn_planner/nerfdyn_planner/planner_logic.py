@@ -10,7 +10,7 @@ service, a periodic input check) and one ``PlanningSession``. A worker thread ru
             result = session.cycle(job.observation, job.now_s, job.stamp_s)
             loop.finish(job, result, publish_command, publish_plan)
 
-Rules (DESIGN.md §7 and planner_node's docstring):
+Rules (docs/design.md and planner_node's docstring):
 - only the newest observation is kept; it is used only if its stamp is later than the last command's
   time + ``command_settle_s`` (older ones still show the pusher moving) and it is not older than
   ``max_observation_age_s``; everything else is dropped and counted;
@@ -25,7 +25,9 @@ Rules (DESIGN.md §7 and planner_node's docstring):
 - time going back (``time_jumped``: a looped bag, a reset clock) forgets everything kept by stamp (the last
   command's time, the measured pose), discards the cycle in flight and plans afresh.
 
-States: ``planning``, ``executing``, ``done``, ``paused``, ``waiting`` (with a reason).
+States (``nerfdyn_common.status.PlannerState``): ``planning``, ``executing``, ``done``, ``paused``, ``waiting``,
+with a reason in words and an ``EndReason`` (``solved``, ``replan_budget_spent`` or ``none``); ``report`` gives
+them and the counters under the fixed keys of ``nerfdyn_common.status.PlannerKey``.
 Pure module: threading, numpy and the planner's own modules; no rclpy.
 """
 
@@ -40,16 +42,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nerfdyn_common.status import OK, WARN, EndReason, PlannerState
+from nerfdyn_common.status import PlannerKey as K
 from nerfdyn_planner.mpc import MPCConfig
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.safety import ENVELOPE_REASONS, EnvelopeConfig
 
-PLANNING, EXECUTING, DONE, PAUSED, WAITING = 'planning', 'executing', 'done', 'paused', 'waiting'
-STATES = (PLANNING, EXECUTING, DONE, PAUSED, WAITING)
+PLANNING, EXECUTING, DONE, PAUSED, WAITING = (PlannerState.PLANNING, PlannerState.EXECUTING, PlannerState.DONE,
+                                              PlannerState.PAUSED, PlannerState.WAITING)
+STATES = tuple(PlannerState)
 DISABLED = 'disabled'
 NO_PUSHER_POSE = 'no pusher pose'
-# diagnostic_msgs/DiagnosticStatus levels (copied so this module stays free of ROS imports)
-OK, WARN, ERROR = 0, 1, 2
 
 
 class CycleAborted(Exception):
@@ -267,6 +270,7 @@ class PlannerLoop:
         self.epoch = 0
         self.version = 0
         self.state, self.reason, self._key = WAITING, reason, None
+        self.end_reason = EndReason.NONE
         if self.enabled:
             self._set_state(WAITING, reason)
         else:
@@ -292,9 +296,9 @@ class PlannerLoop:
         self.envelope_counts: dict[str, int] = {}
 
     # ------------------------------------------------------------------ state
-    def _set_state(self, state: str, reason: str, key=None) -> None:
+    def _set_state(self, state: PlannerState, reason: str, key=None, end: EndReason = EndReason.NONE) -> None:
         key = (state, reason if key is None else key)
-        self.state, self.reason = state, reason
+        self.state, self.reason, self.end_reason = state, reason, end
         if key != self._key:
             self._key = key
             self.version += 1
@@ -518,10 +522,12 @@ class PlannerLoop:
                 self._set_state(EXECUTING, f'step {d.plan_index if d else 0} of a {steps}-step plan', key='')
             elif status == 'done':
                 self.done = True
-                self._set_state(DONE, 'the model sees every goal object in its region')
+                self._set_state(DONE, 'the model sees every goal object in its region', end=EndReason.SOLVED)
             elif status == 'no_plan':
                 self.counts['no_plan'] += 1
-                self._set_state(WAITING, f'no plan found ({reason})')
+                spent = d is not None and bool(d.info.get('budget_spent'))
+                self._set_state(WAITING, f'no plan found ({reason})',
+                                end=EndReason.REPLAN_BUDGET_SPENT if spent else EndReason.NONE)
             elif status == 'rejected':
                 self._set_state(WAITING, f'command rejected by the safety envelope ({reason})')
             elif status == 'encode_failed':
@@ -559,23 +565,25 @@ class PlannerLoop:
             env = self.envelope_counts
             c = self.counts
             values = {
-                'state': state, 'reason': reason, 'enabled': str(self.enabled).lower(),
-                'commands_sent': str(self.commands_sent),
-                'rejected': str(env.get('rejected', 0)),
-                **{f'rejected_{r}': str(env.get(r, 0)) for r in ENVELOPE_REASONS},
-                'replans': str(self.replans), 'plans_published': str(self.plans_published),
-                'last_planning_s': f'{self.last_planning_s:.3f}',
-                'expansions_per_second': f'{self.expansions_per_second:.1f}',
-                'cycles': str(self.cycles), 'last_cycle_s': f'{self.last_cycle_s:.3f}',
-                'observations': str(c['observations']),
-                'dropped_observations': str(c['dropped_superseded'] + c['dropped_unsettled'] + c['dropped_stale']
+                K.STATE: state.value, K.REASON: reason, K.END_REASON: self.end_reason.value,
+                K.ENABLED: str(self.enabled).lower(),
+                K.COMMANDS_SENT: str(self.commands_sent),
+                K.REJECTED: str(env.get('rejected', 0)),
+                **{f'{K.REJECTED}_{r}': str(env.get(r, 0)) for r in ENVELOPE_REASONS},
+                K.HELD_FOR_SPEED: str(env.get('held_for_speed', 0)),
+                K.REPLANS: str(self.replans), K.PLANS_PUBLISHED: str(self.plans_published),
+                K.LAST_PLANNING_S: f'{self.last_planning_s:.3f}',
+                K.EXPANSIONS_PER_SECOND: f'{self.expansions_per_second:.1f}',
+                K.CYCLES: str(self.cycles), K.LAST_CYCLE_S: f'{self.last_cycle_s:.3f}',
+                K.OBSERVATIONS: str(c['observations']),
+                K.DROPPED_OBSERVATIONS: str(c['dropped_superseded'] + c['dropped_unsettled'] + c['dropped_stale']
                                             + c['dropped_inactive']),
-                'dropped_unsettled': str(c['dropped_unsettled']), 'dropped_stale': str(c['dropped_stale']),
-                'skipped_no_pusher_pose': str(c['skipped_no_pusher_pose']),
-                'pusher_resyncs': str(c['pusher_resyncs']), 'input_pauses': str(c['input_pauses']),
-                'time_jumps': str(c['time_jumps']),
-                'no_plan': str(c['no_plan']), 'encode_failed': str(c['encode_failed']),
-                'failed_cycles': str(c['failed_cycles']), 'discarded_cycles': str(c['discarded_cycles']),
-                'last_command': '' if self.last_command is None else ','.join(f'{v:.4f}' for v in self.last_command),
+                K.DROPPED_UNSETTLED: str(c['dropped_unsettled']), K.DROPPED_STALE: str(c['dropped_stale']),
+                K.SKIPPED_NO_PUSHER_POSE: str(c['skipped_no_pusher_pose']),
+                K.PUSHER_RESYNCS: str(c['pusher_resyncs']), K.INPUT_PAUSES: str(c['input_pauses']),
+                K.TIME_JUMPS: str(c['time_jumps']),
+                K.NO_PLAN: str(c['no_plan']), K.ENCODE_FAILED: str(c['encode_failed']),
+                K.FAILED_CYCLES: str(c['failed_cycles']), K.DISCARDED_CYCLES: str(c['discarded_cycles']),
+                K.LAST_COMMAND: '' if self.last_command is None else ','.join(f'{v:.4f}' for v in self.last_command),
             }
             return level, f'{state}: {reason}', values
