@@ -28,9 +28,10 @@ from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path as PathMsg
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String
+from std_msgs.msg import Float32MultiArray, String
 
-from nerfdyn_bringup import demo
+from nerfdyn_bringup import demo, demo_args, demo_monitor, demo_processes
+from nerfdyn_common.latents import latents_message
 from rosproc import executable
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -67,7 +68,7 @@ def test_monitor_counts_decodes_and_keeps(ros_graph, graph_client):
         plan.poses.append(ps)
     plan_pub.publish(plan)                      # both latched: published before the monitor exists
 
-    monitor = demo.Monitor(ros_graph.domain_id, 'cam0', time.monotonic)
+    monitor = demo_monitor.Monitor(ros_graph.domain_id, 'cam0', time.monotonic)
     try:
         pubs = {
             'img': node.create_publisher(Image, '/cam0/image_raw', qos_profile_sensor_data),
@@ -82,9 +83,7 @@ def test_monitor_counts_decodes_and_keeps(ros_graph, graph_client):
         }
         rgb = np.random.default_rng(0).integers(0, 255, (16, 24, 3), dtype=np.uint8)
         render = np.full((8, 8, 3), 77, dtype=np.uint8)
-        latents = Float32MultiArray(layout=MultiArrayLayout(dim=[
-            MultiArrayDimension(label='objects:red,blue', size=2, stride=8),
-            MultiArrayDimension(label='latent', size=4, stride=4)]), data=[0.0] * 8)
+        latents = latents_message(np.zeros((2, 4)), ('red', 'blue'))
 
         def diag(plans: int, planning_s: float) -> DiagnosticArray:
             values = {'state': 'executing', 'reason': 'step 1 of a 5-step plan', 'plans_published': str(plans),
@@ -180,7 +179,7 @@ def fake_launcher(tmp_path, monkeypatch, ros_graph):
     def run(*argv: str, interrupt_after: float | None = None) -> tuple[int, dict, Path]:
         out = tmp_path / 'report'
         full = ['--out', str(out), '--domain-id', str(ros_graph.domain_id), *argv]
-        d = demo.Demo(demo.parse_args(full), ['demo', *full])
+        d = demo.Demo(demo_args.parse_args(full), ['demo', *full])
         if interrupt_after is not None:
             threading.Timer(interrupt_after, os.kill, (os.getpid(), signal.SIGINT)).start()
         rc = d.run()
@@ -205,7 +204,7 @@ def test_ctrl_c_stops_the_launcher_and_still_writes_the_report(fake_launcher, tm
     assert report['options']['discovery_range'] == 'LOCALHOST'
     assert report['planner']['state'] is None and report['pushes'] == 0
     assert set(report['task']['goals']) == {'blue', 'yellow'}
-    pid = demo.started_processes(log)['fake_node']
+    pid = demo_processes.started_processes(log)['fake_node']
     assert not _alive(pid)
 
 
@@ -269,6 +268,6 @@ def test_demo_runs_the_graph_and_ctrl_c_still_writes_the_report(ros_graph, tmp_p
     assert {'planner_node', 'model_node', 'mask_node', 'sim_node: pusher commands'} <= set(report['diagnostics'])
     assert (out / 'final.png').is_file() and (out / 'demo.gif').is_file()
     assert f'demo: report {out / "report.json"}' in text
-    started = demo.started_processes((out / 'launch.log').read_text(errors='replace'))
+    started = demo_processes.started_processes((out / 'launch.log').read_text(errors='replace'))
     assert set(started) == {'sim_node', 'mask_node', 'model_node', 'planner_node'}
     assert not [label for label, pid in started.items() if _alive(pid)]

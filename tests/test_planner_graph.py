@@ -35,6 +35,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool
 
 from nerfdyn_common.commands import REJECTION_REASONS
+from nerfdyn_common.status import PLANNER_STATUS, PlannerState
+from nerfdyn_common.status import PlannerKey as K
 from rosproc import executable
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -87,7 +89,7 @@ class Cell:
     plans: list[PathMsg] = field(default_factory=list)
 
     def states(self) -> list[str]:
-        return [v['state'] for _, v in self.planner]
+        return [v[K.STATE] for _, v in self.planner]
 
     def pusher_at(self, t: float) -> np.ndarray:
         """The last pusher pose received before ``t``."""
@@ -109,7 +111,7 @@ def _watch(client) -> Cell:
     def on_diag(arr: DiagnosticArray) -> None:
         for s in arr.status:
             values = {kv.key: kv.value for kv in s.values}
-            if s.name == 'planner_node':
+            if s.name == PLANNER_STATUS:
                 cell.planner.append((time.time(), {**values, 'message': s.message}))
             elif s.name.startswith('sim_node'):
                 cell.sim.append(values)
@@ -175,10 +177,10 @@ def test_planner_commands_are_safe_and_enable_pauses_and_resumes(ros_graph, grap
     start = cell.pusher_at(first.arrival)
     assert math.hypot(*(first.xyz[:2] - start[:2])) <= STEP + EPS, (first.xyz, start)
     # a 1.5 s plan can fall between two diagnostics, so the planning phase shows as a published-plan count
-    graph_client.spin_until(lambda: 'executing' in cell.states()
+    graph_client.spin_until(lambda: PlannerState.EXECUTING in cell.states()
                             and int(_latest_planner(cell).get('plans_published', 0)) >= 1,
                             5, 'diagnostics: executing, with a plan published')
-    assert set(cell.states()) <= {'waiting', 'planning', 'executing', 'paused', 'done'}, cell.states()
+    assert set(cell.states()) <= set(PlannerState), cell.states()
     graph_client.spin_until(lambda: cell.plans, 5, 'a plan on /nerfdyn/plan')
     plan = cell.plans[-1]
     assert plan.header.frame_id == 'world' and len(plan.poses) >= 2
@@ -189,8 +191,8 @@ def test_planner_commands_are_safe_and_enable_pauses_and_resumes(ros_graph, grap
     graph_client.spin_for(3.0)
     late = [c for c in cell.commands if c.stamp >= off or c.arrival > off + 0.5]
     assert late == [], late
-    graph_client.spin_until(lambda: _latest_planner(cell).get('state') == 'paused', 3, 'state paused')
-    assert _latest_planner(cell)['reason'] == 'disabled'
+    graph_client.spin_until(lambda: _latest_planner(cell).get(K.STATE) == PlannerState.PAUSED, 3, 'state paused')
+    assert _latest_planner(cell)[K.ENABLED] == 'false'
 
     # ~/enable true: commands again, from where the pusher is
     n = len(cell.commands)
@@ -253,11 +255,12 @@ def test_a_muted_camera_pauses_the_planner_until_it_returns(ros_graph, graph_cli
 
     def paused_on_cam2() -> bool:
         v = _latest_planner(cell)
-        return v.get('state') == 'paused' and 'cam2' in v.get('reason', '')
+        return v.get(K.STATE) == PlannerState.PAUSED and v.get(K.ENABLED) == 'true' and int(v[K.INPUT_PAUSES]) >= 1
 
-    graph_client.spin_until(paused_on_cam2, 10, 'planner paused naming cam2')
+    graph_client.spin_until(paused_on_cam2, 10, 'planner paused for its inputs')
     paused = time.time()
-    assert 'camera cam2 silent for' in _latest_planner(cell)['reason']
+    # the reason is for people: it names the silent camera (checked as wording, not used for the decision)
+    assert 'camera cam2 silent for' in _latest_planner(cell)[K.REASON]
     graph_client.spin_for(2.5)
     assert paused_on_cam2()
     # at most the cycle in flight when the camera went silent ends in a command; none after the pause
@@ -268,7 +271,7 @@ def test_a_muted_camera_pauses_the_planner_until_it_returns(ros_graph, graph_cli
     results = graph_client.set_parameters('/sim_node', {'muted_cameras': (Parameter.Type.STRING_ARRAY, [])})
     assert results[0].successful, results[0].reason
     graph_client.spin_until(lambda: len(cell.commands) >= n + 1, 30, 'commands after unmuting')
-    assert any(s != 'paused' for s in cell.states()[-3:])
+    assert any(s != PlannerState.PAUSED for s in cell.states()[-3:])
     resumed = cell.commands[n]
     assert math.hypot(*(resumed.xyz[:2] - cell.pusher_at(resumed.arrival)[:2])) <= STEP + EPS
     _check_commands(cell)

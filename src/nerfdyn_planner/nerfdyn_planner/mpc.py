@@ -120,7 +120,8 @@ class MPCController:
         dev = self.deviation(state)
         if self.plan is None or self.index >= len(self.plan.actions) or dev > self.cfg.replan_threshold:
             if self.replans >= self.cfg.max_replans:
-                return Decision(None, 'no_plan', self.plan, self.index, 0.0, dev, {'reason': 'replan budget spent'})
+                return Decision(None, 'no_plan', self.plan, self.index, 0.0, dev,
+                                {'reason': 'replan budget spent', 'budget_spent': True})
             planning = self._replan(state)
             status = 'replanned'
             if len(self.plan.actions) == 0:

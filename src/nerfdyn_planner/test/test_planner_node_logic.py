@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from nerfdyn_common.status import EndReason, PlannerKey, PlannerState
 from nerfdyn_planner.mpc import Decision, MPCConfig
 from nerfdyn_planner.planner_logic import (
     DISABLED,
@@ -279,6 +280,7 @@ def test_done_stops_the_cycles_until_enabled_again():
     job = t.job()
     assert t.finish(job, CycleResult(None, 'done', None, Decision(None, 'done', None, 0)))
     assert t.loop.state == DONE and t.loop.done
+    assert t.loop.report()[2][PlannerKey.END_REASON] == EndReason.SOLVED
     t.clock.t += 1.0
     assert t.job() is None
     t.clock.t += 5.0
@@ -298,6 +300,18 @@ def test_cycles_without_a_command(status, reason, text):
     job = t.job()
     assert t.finish(job, CycleResult(None, status, reason, None))
     assert (t.loop.state, t.loop.reason) == (WAITING, text) and t.commands == []
+    assert t.loop.report()[2][PlannerKey.END_REASON] == EndReason.NONE
+
+
+def test_a_spent_replan_budget_is_an_end_reason_and_a_new_state_clears_it():
+    t = Loop()
+    spent = Decision(None, 'no_plan', None, 0, 0.0, 0.0, {'reason': 'replan budget spent', 'budget_spent': True})
+    assert t.finish(t.job(), CycleResult(None, 'no_plan', 'replan budget spent', spent))
+    values = t.loop.report()[2]
+    assert values[PlannerKey.STATE] == PlannerState.WAITING == 'waiting'
+    assert values[PlannerKey.END_REASON] == EndReason.REPLAN_BUDGET_SPENT == 'replan_budget_spent'
+    assert t.loop.set_enabled(False)[0]
+    assert t.loop.report()[2][PlannerKey.END_REASON] == EndReason.NONE
 
 
 def test_a_pusher_that_did_not_reach_its_command_is_re_anchored():

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from nerfdyn_common import commands
 from nerfdyn_common.commands import CommandLimits, validate_command
 from nerfdyn_planner import safety
 from nerfdyn_planner.safety import (
@@ -25,7 +26,6 @@ from nerfdyn_planner.safety import (
     EnvelopeConfig,
     SafetyEnvelope,
 )
-from nerfdyn_sim import commands
 
 H = 0.045          # push height
 NOW = 100.0        # a "now" with a fresh observation (stamp NOW - 0.1)
