@@ -1,34 +1,6 @@
-from glob import glob
+"""nerfdyn_sim (metadata and console scripts: setup.cfg)."""
+from setuptools import setup
 
-from setuptools import find_packages, setup
-
-package_name = 'nerfdyn_sim'
-
-setup(
-    name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
-    package_data={package_name: ['data/*']},
-    data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.yaml')),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
-    ],
-    install_requires=['setuptools'],
-    zip_safe=True,
-    maintainer='nerfdyn developers',
-    maintainer_email='nerfdyn@example.com',
-    description='nerfdyn: pybullet pushing cell, cameras, datagen, sim_node, record/replay tools.',
-    license='Apache-2.0',
-    extras_require={'test': ['pytest']},
-    entry_points={
-        'console_scripts': [
-            'sim_node = nerfdyn_sim.sim_node:main',
-            'datagen = nerfdyn_sim.datagen:main',
-            'record = nerfdyn_sim.record:main',
-            'replay = nerfdyn_sim.replay:main',
-            'bag_info = nerfdyn_sim.bag_info:main',
-        ],
-    },
-)
+PACKAGE = 'nerfdyn_sim'
+setup(data_files=[('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+                  (f'share/{PACKAGE}', ['package.xml'])])
