@@ -11,24 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from nerfdyn_bringup.demo_processes import DISCOVERY_RANGES
+from nerfdyn_planner.tasks import DEFAULT_TASK, default_task_path
 
-DEFAULT_TASK = 'two_box_sorting.yaml'
 DEFAULT_TIMEOUT_S = 900.0
 DEFAULT_STARTUP_TIMEOUT_S = 300.0
 DEFAULT_HOLD_S = 2.0
-
-
-def default_task_path() -> Path:
-    """share/nerfdyn_planner/config/tasks/two_box_sorting.yaml (or the source tree's copy)."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory('nerfdyn_planner')) / 'config' / 'tasks' / DEFAULT_TASK)
-    except (ImportError, LookupError, ValueError):
-        pass
-    candidates.append(Path(__file__).resolve().parents[2] / 'nerfdyn_planner' / 'config' / 'tasks' / DEFAULT_TASK)
-    return next((c for c in candidates if c.is_file()), candidates[0])
 
 
 def default_out_dir(now: datetime.datetime | None = None) -> Path:

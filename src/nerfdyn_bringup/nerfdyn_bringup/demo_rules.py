@@ -11,17 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
+from nerfdyn_common import topics as tp
 from nerfdyn_common.status import EndReason, PlannerState
-from nerfdyn_common.topics import (
-    CENTERS_TOPIC,
-    DIAGNOSTICS_TOPIC,
-    LATENTS_TOPIC,
-    OBJECT_POSES_TOPIC,
-    PLAN_TOPIC,
-    RENDER_TOPIC,
-    SCENE_TOPIC,
-)
-from nerfdyn_common.topics import CMD_POSE_TOPIC as CMD_TOPIC
 from nerfdyn_planner.tasks import Task
 
 EXIT_SOLVED, EXIT_FAILED, EXIT_STARTUP = 0, 1, 2
@@ -30,10 +21,10 @@ SIM_CAMERAS = ('cam0', 'cam1', 'cam2', 'cam3')
 
 # Who publishes what (for the per-node message rates of the report).
 NODE_TOPICS: dict[str, tuple[str, ...]] = {
-    'sim_node': tuple(f'/{c}/image_raw' for c in SIM_CAMERAS) + (OBJECT_POSES_TOPIC,),
+    'sim_node': tuple(f'/{c}/image_raw' for c in SIM_CAMERAS) + (tp.OBJECT_POSES_TOPIC,),
     'mask_node': tuple(f'/{c}/object_labels' for c in SIM_CAMERAS),
-    'model_node': (LATENTS_TOPIC, CENTERS_TOPIC, RENDER_TOPIC),
-    'planner_node': (PLAN_TOPIC, CMD_TOPIC),
+    'model_node': (tp.LATENTS_TOPIC, tp.CENTERS_TOPIC, tp.RENDER_TOPIC),
+    'planner_node': (tp.PLAN_TOPIC, tp.CMD_POSE_TOPIC),
 }
 
 
@@ -140,8 +131,8 @@ class MessageCounter:
 def counted_topics(cameras: Iterable[str] = SIM_CAMERAS) -> list[str]:
     cams = list(dict.fromkeys(cameras))
     return ([f'/{c}/image_raw' for c in cams] + [f'/{c}/object_labels' for c in cams]
-            + [LATENTS_TOPIC, CENTERS_TOPIC, RENDER_TOPIC, PLAN_TOPIC, CMD_TOPIC, DIAGNOSTICS_TOPIC,
-               OBJECT_POSES_TOPIC, SCENE_TOPIC])
+            + [tp.LATENTS_TOPIC, tp.CENTERS_TOPIC, tp.RENDER_TOPIC, tp.PLAN_TOPIC, tp.CMD_POSE_TOPIC,
+               tp.DIAGNOSTICS_TOPIC, tp.OBJECT_POSES_TOPIC, tp.SCENE_TOPIC])
 
 
 def rates_by_node(topics: Mapping[str, Mapping[str, float]], diagnostics: Mapping[str, Mapping[str, float]],

@@ -2,8 +2,8 @@
 
 Per bag, at t = 0 (or ``--frames-per-bag`` frames): masked PSNR on the observed views (encoder sees
 all views), PSNR on each view left out of the encoder input, and the center-of-mass error
-(x_com from the density on X_h, DESIGN.md §5, vs ground truth). Results are grouped by the number
-of objects in the scene. Metric definitions follow DESIGN.md §9: masked PSNR is computed over the
+(x_com from the density on X_h, docs/design.md, vs ground truth). Results are grouped by the number
+of objects in the scene. Metric definitions follow docs/design.md: masked PSNR is computed over the
 pixels of the dilated union mask, prediction vs I ∘ M_tot, pooled over the frame's views.
 
 With ``--rollouts`` it also runs the dynamics model open loop from t = 0 over each episode's recorded

@@ -49,18 +49,10 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray, Header
 
+from nerfdyn_common import node_kit as kit
 from nerfdyn_common.calibration import Calibration, PinholeCamera, default_calibration_path
 from nerfdyn_common.latents import latents_message
-from nerfdyn_common.node_kit import (
-    CalibrationWaiter,
-    DiagnosticsPublisher,
-    Warnings,
-    declare_parameters,
-    diagnostic_status,
-    floats,
-    ints,
-    require_camera_placeholder,
-)
+from nerfdyn_common.node_kit import floats, ints
 from nerfdyn_common.node_runner import StartupError, guarded_publisher, run_node
 from nerfdyn_common.status import MODEL_STATUS, WARN
 from nerfdyn_common.topics import CENTERS_TOPIC, LABELS_TOPIC, LATENTS_TOPIC, RELIABLE, RENDER_TOPIC, qos_profile
@@ -135,8 +127,8 @@ class ModelNode(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('model_node', **node_kwargs)
-        p = declare_parameters(self, PARAMETERS)
-        require_camera_placeholder('labels_topic', p['labels_topic'])   # checked again by ObservationSubscriber
+        p = kit.declare_parameters(self, PARAMETERS)
+        kit.require_camera_placeholder('labels_topic', p['labels_topic'])   # checked again by ObservationSubscriber
         for name in ('render_eye', 'render_target'):
             if len(p[name]) != 3:
                 raise StartupError(f'parameter {name}: expected [x, y, z], got {list(p[name])}')
@@ -146,7 +138,7 @@ class ModelNode(Node):
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.render_enabled, self.render_every = p['render_enabled'], p['render_every']
-        self._warn = Warnings(self, p['warn_period'])
+        self._warn = kit.Warnings(self, p['warn_period'])
         self.spec = RenderSpec(p['render_camera'], tuple(p['render_eye']), tuple(p['render_target']),
                                p['render_fov_deg'], p['render_width'], p['render_height'])
         self.render_cam: RenderCamera | None = None
@@ -182,12 +174,12 @@ class ModelNode(Node):
         self._centers_pub = guarded_publisher(self, PoseArray, CENTERS_TOPIC, RELIABLE_QOS)
         self._render_pub = guarded_publisher(self, Image, RENDER_TOPIC, qos_profile_sensor_data) \
             if self.render_enabled else None
-        self._diagnostics = DiagnosticsPublisher(self)
+        self._diagnostics = kit.DiagnosticsPublisher(self)
         self.diagnostics_period = p['diagnostics_period']
         self._last_diag = time.monotonic()
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
         self.create_timer(min(POLL_S, self.gate.min_interval_s), self._encode_pending)
-        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
+        kit.CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up
     def _set_up(self, calibration: Calibration) -> None:
@@ -291,7 +283,7 @@ class ModelNode(Node):
                      'device': str(self.model.device),
                      'render_camera': self.render_cam.describe() if self.render_cam else 'off'}
             level, message, values = self.stats.report(period, self.gate.dropped, extra)
-        self._diagnostics.publish(diagnostic_status(MODEL_STATUS, level, message, values, str(self.model.device)))
+        self._diagnostics.publish(kit.diagnostic_status(MODEL_STATUS, level, message, values, str(self.model.device)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -48,7 +48,7 @@ def pusher_actions(frames: list[SceneFrame], pusher_label: int) -> np.ndarray:
 
 @torch.no_grad()
 def masked_image_mse(model: WorldModel, state: SceneState, frame: SceneFrame) -> float:
-    """MSE over the dilated union masks of all views (prediction vs I ∘ M_tot), DESIGN.md §9."""
+    """MSE over the dilated union masks of all views (prediction vs I ∘ M_tot), docs/design.md."""
     errors = []
     proj = torch.from_numpy(frame.projections)
     for v in range(frame.images.shape[0]):

@@ -188,7 +188,7 @@ class WorldModel:
         return out
 
     def centers(self, state: SceneState) -> Tensor:
-        """(m, 3) centers of mass x_com(z_j) (DESIGN.md §5)."""
+        """(m, 3) centers of mass x_com(z_j) (docs/design.md)."""
         return state.com
 
     def occupancy(self, state: SceneState) -> Tensor:

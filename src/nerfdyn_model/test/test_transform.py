@@ -1,4 +1,4 @@
-"""Actions as rigid transforms: T(q)[z_j] = Φ(y_j(R(q)^T(X_h − s(q)))) (paper Eq. 9, DESIGN.md §5).
+"""Actions as rigid transforms: T(q)[z_j] = Φ(y_j(R(q)^T(X_h − s(q)))) (paper Eq. 9, docs/design.md).
 
 The unit tests use an untrained tiny model: they check the geometry and wiring of T(q), not what
 the decoder makes of it. The IoU test needs the shipped checkpoint and is skipped without it.

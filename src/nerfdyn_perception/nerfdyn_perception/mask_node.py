@@ -24,22 +24,14 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
+from nerfdyn_common import node_kit as kit
 from nerfdyn_common.calibration import (
     Calibration,
     PinholeCamera,
     camera_info_problems,
     default_calibration_path,
 )
-from nerfdyn_common.node_kit import (
-    CalibrationWaiter,
-    DiagnosticsPublisher,
-    Warnings,
-    declare_parameters,
-    diagnostic_status,
-    floats,
-    ints,
-    require_camera_placeholder,
-)
+from nerfdyn_common.node_kit import floats, ints
 from nerfdyn_common.node_runner import StartupError, guarded_publisher, on_clock_jump_back, run_node
 from nerfdyn_common.status import MASK_STATUS, OK, WARN
 from nerfdyn_common.time_jumps import JUMP, TimeJumpDetector
@@ -74,8 +66,8 @@ class MaskNode(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('mask_node', **node_kwargs)
-        p = declare_parameters(self, PARAMETERS)
-        require_camera_placeholder('labels_topic', p['labels_topic'])
+        p = kit.declare_parameters(self, PARAMETERS)
+        kit.require_camera_placeholder('labels_topic', p['labels_topic'])
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic_format = p['labels_topic']
         self.diagnostics_period = p['diagnostics_period']
@@ -83,7 +75,7 @@ class MaskNode(Node):
         self.k_tolerance = p['k_tolerance']
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.time_jumps: TimeJumpDetector | None = None
-        self._warn = Warnings(self, p['warn_period'])
+        self._warn = kit.Warnings(self, p['warn_period'])
         try:
             config = MaskConfig(median_kernel=p['morphology_kernel'])
         except ValueError as exc:
@@ -98,9 +90,9 @@ class MaskNode(Node):
         self.labels_topics: dict[str, str] = {}
         self._label_pubs = {}
         self._last_diag = time.monotonic()
-        self._diagnostics = DiagnosticsPublisher(self)
+        self._diagnostics = kit.DiagnosticsPublisher(self)
         self.create_timer(self.diagnostics_period, self._publish_diagnostics)
-        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
+        kit.CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up
     def _set_up(self, calibration: Calibration) -> None:
@@ -175,14 +167,14 @@ class MaskNode(Node):
         statuses = []
         if self.calibration is None:
             waiting = f'waiting for calibration {self.calibration_path}'
-            statuses.append(diagnostic_status(MASK_STATUS, WARN, waiting, {}))
+            statuses.append(kit.diagnostic_status(MASK_STATUS, WARN, waiting, {}))
         else:
             for cam in self.calibration.cameras:
                 level, message, values = self.stats[cam.name].report(period)
                 values.update(image_topic=cam.image_topic, labels_topic=self.labels_topics[cam.name])
-                statuses.append(diagnostic_status(f'{MASK_STATUS}: {cam.name}', level, message, values, cam.name))
+                statuses.append(kit.diagnostic_status(f'{MASK_STATUS}: {cam.name}', level, message, values, cam.name))
             worst = max(s.level[0] if isinstance(s.level, bytes) else s.level for s in statuses)
-            statuses.insert(0, diagnostic_status(MASK_STATUS, worst, 'ok' if worst == OK else 'see cameras', {
+            statuses.insert(0, kit.diagnostic_status(MASK_STATUS, worst, 'ok' if worst == OK else 'see cameras', {
                 'calibration': str(self.calibration_path), 'object_table': self.table.source,
                 'time_jumps': str(self.time_jumps.jumps),
                 'morphology_kernel': str(self.masker.config.median_kernel),

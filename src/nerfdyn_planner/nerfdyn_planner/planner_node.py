@@ -56,16 +56,9 @@ from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
 from nerfdyn_common import cell
+from nerfdyn_common import node_kit as kit
 from nerfdyn_common.calibration import Calibration, PinholeCamera, default_calibration_path
-from nerfdyn_common.node_kit import (
-    CalibrationWaiter,
-    DiagnosticsPublisher,
-    Warnings,
-    declare_parameters,
-    diagnostic_status,
-    floats,
-    ints,
-)
+from nerfdyn_common.node_kit import floats, ints
 from nerfdyn_common.node_runner import StartupError, guarded_publisher, is_shutdown_error, run_node
 from nerfdyn_common.status import PLANNER_STATUS
 from nerfdyn_common.topics import (
@@ -95,7 +88,7 @@ from nerfdyn_planner.planner_logic import (
 )
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession, check_margins
-from nerfdyn_planner.tasks import TaskError, load_task
+from nerfdyn_planner.tasks import DEFAULT_TASK, TaskError, default_task_path, load_task
 
 RELIABLE_QOS = qos_profile(RELIABLE)
 MARKERS_QOS = qos_profile(RELIABLE, reliable_depth=1)   # only the newest matters
@@ -104,7 +97,6 @@ CMD_TOPIC = CMD_POSE_TOPIC
 TICK_S = 0.1               # input checks and state-change diagnostics
 WORKER_POLL_S = 0.1
 WORKER_JOIN_S = 10.0
-DEFAULT_TASK = 'two_box_sorting.yaml'
 
 
 # name: (default, description, descriptor constraints); all read-only
@@ -183,19 +175,6 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
-def default_task_path() -> Path:
-    """The packaged task: share/nerfdyn_planner/config/tasks/two_box_sorting.yaml (or the source tree's)."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory('nerfdyn_planner')) / 'config' / 'tasks' / DEFAULT_TASK)
-    except (ImportError, LookupError, ValueError):
-        pass
-    candidates.append(Path(__file__).resolve().parent.parent / 'config' / 'tasks' / DEFAULT_TASK)
-    return next((c for c in candidates if c.is_file()), candidates[-1])
-
-
 def _stamp(seconds: float) -> Time:
     ns = round(seconds * 1e9)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
@@ -206,7 +185,7 @@ class PlannerNode(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('planner_node', **node_kwargs)
-        p = declare_parameters(self, PARAMETERS)
+        p = kit.declare_parameters(self, PARAMETERS)
         try:
             self.settings = settings_from_parameters(p)
         except ValueError as exc:
@@ -221,7 +200,7 @@ class PlannerNode(Node):
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.diagnostics_period = p['diagnostics_period']
         self.frame_id = self.settings.envelope.frame_id
-        self._warn = Warnings(self, p['warn_period'])
+        self._warn = kit.Warnings(self, p['warn_period'])
         if p['num_threads']:
             torch.set_num_threads(p['num_threads'])
         try:
@@ -261,7 +240,7 @@ class PlannerNode(Node):
         # guarded: the worker thread or a callback still running while rclpy shuts down publishes nothing
         self._cmd_pub = guarded_publisher(self, PoseStamped, CMD_TOPIC, RELIABLE_QOS)
         self._plan_pub = guarded_publisher(self, PathMsg, PLAN_TOPIC, LATCHED_QOS)
-        self._diagnostics = DiagnosticsPublisher(self)
+        self._diagnostics = kit.DiagnosticsPublisher(self)
         self._markers_pub = guarded_publisher(self, MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
         self._colors = {e.name: e.rgb for e in self.table.entries}
         self.pusher_pose_topic = p['pusher_pose_topic']
@@ -274,7 +253,7 @@ class PlannerNode(Node):
         self._published_version = -1
         self._last_diag = -math.inf
         self.create_timer(TICK_S, self._tick)
-        CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
+        kit.CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
         self._worker = threading.Thread(target=self._work, name='planner_worker', daemon=True)
         self._worker.start()
 
@@ -404,7 +383,7 @@ class PlannerNode(Node):
             values.update({f'rejected_inputs_{r}': str(rejected[r]) for r in (*REASONS, *LABEL_REASONS)})
         values = {**values, 'task': self.task.name, 'pusher_pose_topic': self.pusher_pose_topic,
                   'device': str(self.model.device)}
-        self._diagnostics.publish(diagnostic_status(PLANNER_STATUS, level, message, values, str(self.model.device)))
+        self._diagnostics.publish(kit.diagnostic_status(PLANNER_STATUS, level, message, values, str(self.model.device)))
 
     def destroy_node(self) -> None:
         """Stop the worker (its cycle is aborted within one model call) before the node goes."""

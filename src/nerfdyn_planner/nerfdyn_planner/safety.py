@@ -1,4 +1,4 @@
-"""The safety envelope in front of every pusher command the planner publishes (DESIGN.md §7).
+"""The safety envelope in front of every pusher command the planner publishes (docs/design.md).
 
 A command is accepted only if it is three finite numbers in the world frame, inside the (optionally
 shrunk) workspace footprint, at the push height, at most one step (2 cm) from the last accepted

@@ -51,6 +51,23 @@ def simulator(module: str) -> Any:
                                f'pip install pybullet') from exc
 
 
+DEFAULT_TASK = 'two_box_sorting.yaml'
+
+
+def default_task_path() -> Path:
+    """The packaged task: share/nerfdyn_planner/config/tasks/two_box_sorting.yaml (or the source tree's);
+    planner_node's and the demo's default."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory('nerfdyn_planner')) / 'config' / 'tasks' / DEFAULT_TASK)
+    except (ImportError, LookupError, ValueError):
+        pass
+    candidates.append(Path(__file__).resolve().parent.parent / 'config' / 'tasks' / DEFAULT_TASK)
+    return next((c for c in candidates if c.is_file()), candidates[-1])
+
+
 _TASK_KEYS = {'name', 'workspace', 'goals', 'initial'}
 _REGION_KEYS = {'xmin', 'ymin', 'xmax', 'ymax'}
 _INITIAL_KEYS = {'objects', 'pusher'}

@@ -1,4 +1,4 @@
-"""The safety envelope in front of every pusher command (DESIGN.md §7)."""
+"""The safety envelope in front of every pusher command (docs/design.md)."""
 
 from __future__ import annotations
 
