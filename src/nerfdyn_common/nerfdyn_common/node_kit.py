@@ -10,7 +10,8 @@ rejects an out-of-range value at start-up: ``run_node`` exits 2 with one line) a
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,15 @@ def require_camera_placeholder(name: str, value: str) -> None:
     """A per-camera topic pattern must contain ``{camera}`` (one topic per camera)."""
     if '{camera}' not in value:
         raise StartupError(f'{name} {value!r} must contain {{camera}} (one topic per camera)')
+
+
+@contextmanager
+def startup_errors(*errors: type[Exception], prefix: str = '') -> Iterator[None]:
+    """Turn a set-up step's own configuration errors into a ``StartupError`` (exit 2 with one line)."""
+    try:
+        yield
+    except errors as exc:
+        raise StartupError(f'{prefix}{exc}') from exc
 
 
 class Warnings:

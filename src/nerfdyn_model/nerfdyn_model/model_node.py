@@ -147,16 +147,10 @@ class ModelNode(Node):
                 self.render_cam = render_camera(self.spec)
             except ValueError as exc:
                 raise StartupError(f'render parameters: {exc}') from exc
-        if p['num_threads']:
-            torch.set_num_threads(p['num_threads'])
-        try:
-            device = torch_device(p['device'])
-        except ValueError as exc:
-            raise StartupError(f'parameter device: {exc}') from None
-        try:
+        with kit.startup_errors(ValueError, prefix='parameter device: '):
+            device = torch_device(p['device'], p['num_threads'])
+        with kit.startup_errors(TableError):
             self.table: ObjectTable = load_object_table(p['object_table_path'] or None)
-        except TableError as exc:
-            raise StartupError(str(exc)) from exc
         try:
             self.checkpoint_path = Path(p['checkpoint_path']) if p['checkpoint_path'] else default_checkpoint()
             autoencoder, _ = load_checkpoint(self.checkpoint_path, bf16=False)   # fp32 whatever it trained in

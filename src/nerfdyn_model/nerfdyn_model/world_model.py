@@ -26,8 +26,13 @@ from nerfdyn_model.dynamics import GraphState, PropagationNetwork, adjacency_fro
 from nerfdyn_model.encoder import ObjectState, bf16_autocast
 
 
-def torch_device(name: str) -> str:
-    """The torch device a node's ``device`` parameter names ('cpu', 'cuda', 'cuda:N'); ``ValueError`` else."""
+def torch_device(name: str, num_threads: int = 0) -> str:
+    """The torch device a node's ``device`` parameter names ('cpu', 'cuda', 'cuda:N'); ``ValueError`` else.
+
+    ``num_threads`` > 0 sets torch's CPU threads first (0: torch's default).
+    """
+    if num_threads:
+        torch.set_num_threads(num_threads)
     try:
         dev = torch.device(name)
     except RuntimeError as exc:

@@ -76,14 +76,10 @@ class MaskNode(Node):
         self.jump_tolerance_ns = round(p['time_jump_tolerance_s'] * 1e9)
         self.time_jumps: TimeJumpDetector | None = None
         self._warn = kit.Warnings(self, p['warn_period'])
-        try:
+        with kit.startup_errors(ValueError, prefix='parameter morphology_kernel: '):
             config = MaskConfig(median_kernel=p['morphology_kernel'])
-        except ValueError as exc:
-            raise StartupError(f'parameter morphology_kernel: {exc}') from exc
-        try:
+        with kit.startup_errors(TableError):
             self.table: ObjectTable = load_object_table(p['object_table_path'] or None)
-        except TableError as exc:
-            raise StartupError(str(exc)) from exc
         self.masker = Masker(self.table, config)
         self.calibration: Calibration | None = None
         self.stats: dict[str, CameraStats] = {}

@@ -45,7 +45,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
@@ -201,16 +200,10 @@ class PlannerNode(Node):
         self.diagnostics_period = p['diagnostics_period']
         self.frame_id = self.settings.envelope.frame_id
         self._warn = kit.Warnings(self, p['warn_period'])
-        if p['num_threads']:
-            torch.set_num_threads(p['num_threads'])
-        try:
-            device = torch_device(p['device'])
-        except ValueError as exc:
-            raise StartupError(f'parameter device: {exc}') from None
-        try:
+        with kit.startup_errors(ValueError, prefix='parameter device: '):
+            device = torch_device(p['device'], p['num_threads'])
+        with kit.startup_errors(TableError):
             self.table = load_object_table(p['object_table_path'] or None)
-        except TableError as exc:
-            raise StartupError(str(exc)) from exc
         self.task_path = Path(p['task_path']) if p['task_path'] else default_task_path()
         try:
             self.task = load_task(self.task_path)
