@@ -72,7 +72,7 @@ planner_node:
     workspace_max: [0.2, 0.2]
     workspace_margin: 0.0
     push_height: 0.045
-    max_step: 0.0195                       # m, below the cell's 2 cm
+    max_step: 0.0195                       # m: nerfdyn_common.cell.PLANNER_MAX_STEP (the cell's 2 cm less a margin)
     device: cpu                            # cpu | cuda | cuda:N
     num_threads: 0
     diagnostics_period: 1.0

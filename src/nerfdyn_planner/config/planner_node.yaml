@@ -36,12 +36,12 @@ planner_node:
     command_settle_s: 0.4                  # observations stamped earlier after a command are dropped
     observation_timeout_s: 2.0             # pause when no complete observation came for this long
     pusher_tolerance: 0.005                # m: settled pusher this far from its command -> re-anchor, replan
-    # safety envelope (world frame, meters)
+    # safety envelope (world frame, meters); the cell's values are nerfdyn_common.cell (a test checks these)
     workspace_min: [-0.2, -0.2]
     workspace_max: [0.2, 0.2]
     workspace_margin: 0.0                  # commands stay this far inside the workspace
     push_height: 0.045                     # z of the pusher center while pushing
-    max_step: 0.0195                       # longest move between commands (the cell allows 0.02); also the RRT step
+    max_step: 0.0195                       # cell.PLANNER_MAX_STEP: the cell's 0.02 less a margin; also the RRT step
     device: cpu                            # cpu | cuda | cuda:N
     num_threads: 0                         # torch CPU threads, 0 = torch default
     time_jump_tolerance_s: 1.0   # s; stamps this much older than the newest (or /clock going back): start afresh
