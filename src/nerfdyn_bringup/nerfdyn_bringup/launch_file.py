@@ -37,6 +37,8 @@ from typing import Any, Protocol
 
 import yaml
 
+from nerfdyn_bringup.launch_template import LaunchError, Part, Sub, Text, parse_template, split_command_line
+
 SUPPORTED_TAGS = ('arg', 'let', 'node', 'include', 'group', 'push-ros-namespace', 'push_ros_namespace',
                   'set_env', 'timer')
 # Real frontend tags this launcher does not implement: named as such instead of "unknown tag".
@@ -69,10 +71,6 @@ SUBSTITUTIONS = ('var', 'env', 'optenv', 'find-pkg-share', 'find-pkg-prefix', 'd
 _NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
 _NAMESPACE = re.compile(r'/|(/[A-Za-z_][A-Za-z0-9_]*)+')
 _ARG_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_.-]*')
-
-
-class LaunchError(Exception):
-    """Something is wrong with a launch file or its arguments; the message names the file and the tag."""
 
 
 # ------------------------------------------------------------------------------------------- packages
@@ -124,135 +122,6 @@ class StaticIndex:
 def executable_path(index: PackageIndex, package: str, executable: str) -> Path:
     """Where ``ros2 run package executable`` looks: ``<prefix>/lib/<package>/<executable>`` (may not exist)."""
     return index.prefix(package) / 'lib' / package / executable
-
-
-# -------------------------------------------------------------------------------------- substitutions
-@dataclass(frozen=True)
-class Text:
-    """Literal text of a template."""
-
-    text: str
-
-
-@dataclass(frozen=True)
-class Sub:
-    """``$(name arg ...)``; each argument is itself a list of parts."""
-
-    name: str
-    args: tuple[tuple[Text | Sub, ...], ...]
-
-
-Part = Text | Sub
-
-
-class _TemplateParser:
-    """Recursive descent over the frontend's substitution grammar (launch/frontend/grammar.lark).
-
-    Top level: text and ``$(...)``; quotes are literal and ``\\`` escapes the next character. Inside
-    ``$(name a b)``: arguments separated by spaces, each unquoted (up to a space or ``)``) or quoted with
-    ``'...'`` / ``"..."`` (may be empty, may contain spaces and substitutions).
-    """
-
-    def __init__(self, text: str):
-        self.s, self.i = text, 0
-
-    def error(self, msg: str) -> LaunchError:
-        return LaunchError(f'{msg} at character {self.i + 1} of {self.s!r}')
-
-    def template(self) -> list[Part]:
-        return self._parts(None, None)
-
-    def _parts(self, stop, unterminated: str | None) -> list[Part]:
-        """Text and substitutions up to a character where ``stop(c)`` (not consumed) or the end of the
-        string, which is an error (``unterminated``) when a stop was expected."""
-        parts: list[Part] = []
-        buf: list[str] = []
-        while True:
-            if self.i >= len(self.s):
-                if unterminated:
-                    raise self.error(unterminated)
-                break
-            c = self.s[self.i]
-            if stop is not None and stop(c):
-                break
-            if c == '\\' and self.i + 1 < len(self.s):
-                buf.append(self.s[self.i + 1])
-                self.i += 2
-            elif self.s.startswith('$(', self.i):
-                if buf:
-                    parts.append(Text(''.join(buf)))
-                    buf = []
-                parts.append(self.substitution())
-            else:
-                buf.append(c)
-                self.i += 1
-        if buf:
-            parts.append(Text(''.join(buf)))
-        return parts
-
-    def substitution(self) -> Sub:
-        self.i += 2   # '$('
-        m = re.compile(r'[A-Za-z][A-Za-z0-9_-]*').match(self.s, self.i)
-        if m is None:
-            raise self.error('expected a substitution name after "$("')
-        self.i = m.end()
-        args: list[tuple[Part, ...]] = []
-        while True:
-            if self.i >= len(self.s):
-                raise self.error(f'unclosed "$({m.group()}"')
-            c = self.s[self.i]
-            if c == ')':
-                self.i += 1
-                return Sub(m.group(), tuple(args))
-            if c != ' ':
-                raise self.error(f'expected " " or ")" in "$({m.group()} ..."')
-            while self.i < len(self.s) and self.s[self.i] == ' ':
-                self.i += 1
-            if self.i < len(self.s) and self.s[self.i] != ')':
-                args.append(tuple(self.argument()))
-
-    def argument(self) -> list[Part]:
-        quote = self.s[self.i] if self.s[self.i] in '\'"' else None
-        if quote:
-            self.i += 1
-            parts = self._parts(lambda c: c == quote, f'unclosed {quote} in a substitution argument')
-            self.i += 1   # the closing quote
-            return parts
-        return self._parts(lambda c: c in ' )', 'unclosed "$("')
-
-
-def parse_template(text: str) -> list[Part]:
-    """Split ``text`` into literal text and substitutions (raises ``LaunchError`` on a syntax error)."""
-    return _TemplateParser(text).template()
-
-
-def split_command_line(parts: list[Part]) -> list[list[Part]]:
-    """Split a template into arguments the way ``ExecuteProcess._parse_cmdline`` does: literal text is
-    shell-split, substitution results are never split and stick to adjacent non-space text."""
-    args: list[list[Part]] = []
-    current: list[Part] = []
-    for part in parts:
-        if isinstance(part, Sub):
-            current.append(part)
-            continue
-        try:
-            tokens = shlex.split(part.text)
-        except ValueError as exc:
-            raise LaunchError(f'cannot split {part.text!r} into arguments: {exc}') from None
-        if part.text[:1].isspace() and current:
-            args.append(current)
-            current = []
-        for k, tok in enumerate(tokens):
-            if k > 0:
-                args.append(current)
-                current = []
-            current.append(Text(tok))
-        if part.text[-1:].isspace() and current:
-            args.append(current)
-            current = []
-    if current:
-        args.append(current)
-    return args
 
 
 # ---------------------------------------------------------------------------------------- the plan
@@ -648,28 +517,47 @@ class _Resolver:
             raise loc.error(f'invalid node name {name!r} (letters, digits and _, not starting with a digit)')
         namespace = scope.namespace if a['namespace'] is None else _join_namespace(scope.namespace, a['namespace'],
                                                                                    loc)
-        problem = None
-        if package is None:   # launch_ros: exec alone is a path or a name on PATH
-            found = shutil.which(exe)
-            path = Path(found) if found else Path(exe)
-            if not found:
-                problem = f"executable '{exe}' not found on PATH (and no pkg given)"
-        else:
-            try:
-                path = executable_path(self.index, package, exe)
-            except LookupError:
-                path = Path(f'<{package}>') / 'lib' / package / exe
-                problem = f"package '{package}' not found (is the workspace built and sourced?)"
-            else:
-                if self.check_files and not (path.is_file() and os.access(path, os.X_OK)):
-                    problem = f"package '{package}' has no executable '{exe}' (looked for {path})"
-
+        path, problem = self._locate(package, exe)
         ros_args: list[str] = []
         if name is not None:
             ros_args += ['-r', f'__node:={name}']
         if namespace is not None:
             ros_args += ['-r', f'__ns:={namespace}']
-        for k, entry in enumerate(attrs.get('param') or []):
+        param_args, params_problem = self._parameters(attrs.get('param') or [], scope, loc)
+        ros_args += param_args + self._remaps(attrs.get('remap') or [], scope, loc)
+        env = self._environment(attrs.get('env') or [], scope, loc)
+        args = self._command_line(attrs.get('args'), scope, loc, 'args')
+        extra_ros = self._command_line(attrs.get('ros_args'), scope, loc, 'ros_args')
+        cmd = [str(path), *args]
+        if extra_ros or ros_args:
+            cmd += ['--ros-args', *extra_ros, *ros_args]
+        fqn = None if name is None else ((namespace.rstrip('/') if namespace else '') + '/' + name)
+        self.processes.append(ProcessSpec(
+            label=self._unique_label(name or a['exec_name'] or Path(exe).name), package=package, executable=exe,
+            cmd=cmd, env=env, output=output, on_exit_shutdown=a['on_exit'] == 'shutdown', delay=delay, cwd=a['cwd'],
+            node_name=fqn, source=f'{loc.file}: {loc.path}', problem=problem or params_problem))
+
+    def _locate(self, package: str | None, exe: str) -> tuple[Path, str | None]:
+        """The executable's path, and why it cannot run (None: it can, as far as we checked)."""
+        if package is None:   # launch_ros: exec alone is a path or a name on PATH
+            found = shutil.which(exe)
+            if not found:
+                return Path(exe), f"executable '{exe}' not found on PATH (and no pkg given)"
+            return Path(found), None
+        try:
+            path = executable_path(self.index, package, exe)
+        except LookupError:
+            return (Path(f'<{package}>') / 'lib' / package / exe,
+                    f"package '{package}' not found (is the workspace built and sourced?)")
+        if self.check_files and not (path.is_file() and os.access(path, os.X_OK)):
+            return path, f"package '{package}' has no executable '{exe}' (looked for {path})"
+        return path, None
+
+    def _parameters(self, entries: list[Any], scope: _Scope, loc: _Loc) -> tuple[list[str], str | None]:
+        """``--params-file`` / ``-p`` arguments of a node's param entries, and a missing params file if any."""
+        out: list[str] = []
+        problem = None
+        for k, entry in enumerate(entries):
             eloc = loc.entry('param', k)
             if not isinstance(entry, dict):
                 raise eloc.error(f'param entries must be mappings (name/value or from), got {entry!r}')
@@ -677,16 +565,20 @@ class _Resolver:
                 params_file = self._template(entry['from'], scope, eloc, "param 'from'")
                 if self.check_files and not Path(params_file).is_file() and problem is None:
                     problem = f'params file {params_file} does not exist'
-                ros_args += ['--params-file', params_file]
+                out += ['--params-file', params_file]
             elif set(entry) == {'name', 'value'}:
                 pname = self._template(entry['name'], scope, eloc, 'param name')
                 if not pname:
                     raise eloc.error('param name must not be empty')
                 value = self._param_value(entry['value'], scope, eloc, f"param '{pname}' value")
-                ros_args += ['-p', f'{pname}:={render_parameter_value(value)}']
+                out += ['-p', f'{pname}:={render_parameter_value(value)}']
             else:
                 raise eloc.error(f'a param entry is either {{name, value}} or {{from}}, got keys {sorted(entry)}')
-        for k, entry in enumerate(attrs.get('remap') or []):
+        return out, problem
+
+    def _remaps(self, entries: list[Any], scope: _Scope, loc: _Loc) -> list[str]:
+        out: list[str] = []
+        for k, entry in enumerate(entries):
             eloc = loc.entry('remap', k)
             if not isinstance(entry, dict) or set(entry) != {'from', 'to'}:
                 raise eloc.error(f'remap entries need exactly from and to, got {entry!r}')
@@ -695,30 +587,26 @@ class _Resolver:
             if not src or not dst:
                 raise eloc.error(f'remap from/to must not be empty (from {src!r} to {dst!r})')
             if src != dst:   # a name remapped onto itself is a no-op for rcl: keep command lines readable
-                ros_args += ['-r', f'{src}:={dst}']
+                out += ['-r', f'{src}:={dst}']
+        return out
+
+    def _environment(self, entries: list[Any], scope: _Scope, loc: _Loc) -> dict[str, str]:
         env = dict(scope.env)
-        for k, entry in enumerate(attrs.get('env') or []):
+        for k, entry in enumerate(entries):
             eloc = loc.entry('env', k)
             if not isinstance(entry, dict) or set(entry) != {'name', 'value'}:
                 raise eloc.error(f'env entries need exactly name and value, got {entry!r}')
             env[self._template(entry['name'], scope, eloc, 'env name')] = \
                 self._template(entry['value'], scope, eloc, 'env value')
+        return env
 
-        args = self._command_line(attrs.get('args'), scope, loc, 'args')
-        extra_ros = self._command_line(attrs.get('ros_args'), scope, loc, 'ros_args')
-        cmd = [str(path), *args]
-        if extra_ros or ros_args:
-            cmd += ['--ros-args', *extra_ros, *ros_args]
-        label = name or a['exec_name'] or Path(exe).name
+    def _unique_label(self, label: str) -> str:
+        """``label``, or ``label-2``, ``label-3``, ... when another process has it."""
         taken = {p.label for p in self.processes}
         unique, n = label, 2
         while unique in taken:
             unique, n = f'{label}-{n}', n + 1
-        fqn = None if name is None else ((namespace.rstrip('/') if namespace else '') + '/' + name)
-        self.processes.append(ProcessSpec(
-            label=unique, package=package, executable=exe, cmd=cmd, env=env, output=output,
-            on_exit_shutdown=a['on_exit'] == 'shutdown', delay=delay, cwd=a['cwd'], node_name=fqn,
-            source=f'{loc.file}: {loc.path}', problem=problem))
+        return unique
 
     def _command_line(self, value: Any, scope: _Scope, loc: _Loc, what: str) -> list[str]:
         if value is None:
