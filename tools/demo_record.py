@@ -26,7 +26,7 @@ from nerfdyn_common.dataset import load_episode
 from nerfdyn_common.messages import RELIABLE as RELIABLE_CLASS
 from nerfdyn_common.messages import pose_to_array
 from nerfdyn_common.processes import RosGraph
-from nerfdyn_common.topics import qos_profile
+from nerfdyn_common.topics import CMD_POSE_TOPIC, OBJECT_POSES_TOPIC, PUSHER_POSE_TOPIC, qos_profile
 from nerfdyn_sim.cell import CellConfig
 from nerfdyn_sim.datagen import heuristic_push
 
@@ -49,12 +49,12 @@ def drive(graph: RosGraph, seconds: float, push_hz: float, seed: int) -> int:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     state: dict[str, np.ndarray] = {}
-    node.create_subscription(PoseArray, '/sim/object_poses',
+    node.create_subscription(PoseArray, OBJECT_POSES_TOPIC,
                              lambda m: state.__setitem__('objects', np.array([pose_to_array(p) for p in m.poses])),
                              RELIABLE)
-    node.create_subscription(PoseStamped, '/sim/pusher_pose',
+    node.create_subscription(PoseStamped, PUSHER_POSE_TOPIC,
                              lambda m: state.__setitem__('pusher', pose_to_array(m.pose)), RELIABLE)
-    pub = node.create_publisher(PoseStamped, '/pusher/cmd_pose', RELIABLE)
+    pub = node.create_publisher(PoseStamped, CMD_POSE_TOPIC, RELIABLE)
     limits = CellConfig().limits()
     rng = np.random.default_rng(seed)
     sent, target, command = 0, 0, None

@@ -16,11 +16,15 @@ from nerfdyn_common.status import PlannerKey as K
 from nerfdyn_common.topics import (
     CENTERS_TOPIC,
     DIAGNOSTICS_TOPIC,
+    LATCHED,
     LATENTS_TOPIC,
     OBJECT_POSES_TOPIC,
     PLAN_TOPIC,
+    RELIABLE,
     RENDER_TOPIC,
     SCENE_TOPIC,
+    SENSOR,
+    qos_profile,
 )
 from nerfdyn_common.topics import CMD_POSE_TOPIC as CMD_TOPIC
 
@@ -37,7 +41,6 @@ class Monitor:
         from geometry_msgs.msg import PoseArray, PoseStamped
         from nav_msgs.msg import Path as PathMsg
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import Image
         from std_msgs.msg import Float32MultiArray, String
@@ -71,10 +74,9 @@ class Monitor:
         self.node = rclpy.create_node('nerfdyn_demo_monitor', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        sensor = qos_profile_sensor_data
+        reliable = qos_profile(RELIABLE, reliable_depth=50)   # deeper than the publishers': never lose a count
+        latched = qos_profile(LATCHED)
+        sensor = qos_profile(SENSOR)
         sub = self.node.create_subscription
         cameras = list(dict.fromkeys([*SIM_CAMERAS, camera]))
         for cam in cameras:
