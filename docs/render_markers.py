@@ -19,8 +19,8 @@ from matplotlib.patches import Circle, Rectangle
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
-from nerfdyn_sim.dataset import iter_messages
-from nerfdyn_sim.messages import MARKERS_TOPIC
+from nerfdyn_common.dataset import iter_messages
+from nerfdyn_common.messages import MARKERS_TOPIC
 
 
 def last_markers(bag: Path) -> MarkerArray:

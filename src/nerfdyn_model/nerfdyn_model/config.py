@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
+from nerfdyn_common.cell import WORKSPACE_MAX, WORKSPACE_MIN
+
 
 @dataclass(frozen=True)
 class AutoencoderConfig:
@@ -31,8 +33,8 @@ class AutoencoderConfig:
 
     name: str = 'cpu'
     image_size: tuple[int, int] = (64, 64)            # (W, H) the model sees; inputs are resized
-    workspace_min: tuple[float, float, float] = (-0.2, -0.2, 0.0)
-    workspace_max: tuple[float, float, float] = (0.2, 0.2, 0.1)
+    workspace_min: tuple[float, float, float] = WORKSPACE_MIN     # the cell's workspace box X
+    workspace_max: tuple[float, float, float] = WORKSPACE_MAX
     grid: tuple[int, int, int] = (8, 32, 32)
     # encoder E
     coord_features: int = 32

@@ -1,3 +1,0 @@
-"""The message builders moved to ``nerfdyn_common.messages``; this name stays for scripts."""
-
-from nerfdyn_common.messages import *  # noqa: F403
