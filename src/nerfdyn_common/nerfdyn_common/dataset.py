@@ -117,10 +117,12 @@ def iter_messages(bag: Path, problems: list[str] | None = None) -> Iterator[RawM
         channels: dict[int, Channel] = {}
         schemas: dict[int, str] = {}
         detail: list[str] = []
+        summary_read = False
         for rec in _mcap_records(path, detail):
             if isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
-                if ch is None and detail:   # declared in a chunk left out: the summary repeats it
+                if ch is None and detail and not summary_read:   # declared in a chunk left out: the summary repeats it
+                    summary_read = True
                     summary_schemas, summary_channels = _summary_declarations(path)
                     schemas = {**summary_schemas, **schemas}
                     channels = {**summary_channels, **channels}

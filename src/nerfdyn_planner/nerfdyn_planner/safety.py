@@ -271,13 +271,14 @@ class SafetyEnvelope:
         """``check`` and, if it passes, ``accept``: the single call in front of a publisher. A command
         that passes everything but the speed limits is held (slept on, counted in ``held``) until it
         may go; the wait is at most one step's time at ``max_speed``."""
-        if self._reason(position, now_s, observation_stamp_s, frame_id) in SPEED_REASONS:
+        reason = self._reason(position, now_s, observation_stamp_s, frame_id)
+        if reason in SPEED_REASONS:   # everything else passed: wait, then judge again (age grew meanwhile)
             wait = self.speed.wait_s(position, self._clock())
             self._sleep(wait)
             self.held += 1
             self.held_seconds += wait
-            now_s = float(now_s) + wait
-        reason = self.check(position, now_s, observation_stamp_s, frame_id)
+            reason = self._reason(position, float(now_s) + wait, observation_stamp_s, frame_id)
+        self.counter.record(reason)
         if reason is None:
             self.accept(position)
             self.speed.accept(position, self._clock())
