@@ -130,14 +130,22 @@ def test_a_flood_of_small_steps_is_held_to_the_speed_limit(ros_graph, graph_clie
     graph_client.spin_until(lambda: pusher and cmd_pub.get_subscription_count() > 0, 15, 'sim_node')
     start = pusher[-1].pose.position
     direction = -1.0 if start.x > 0 else 1.0
-    first = len(pusher)
-    for i in range(1, 501):
+
+    def command(x):
         msg = PoseStamped()
         msg.header.frame_id = 'world'
         msg.header.stamp = node.get_clock().now().to_msg()
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = start.x + direction * 1e-4 * i, start.y, 0.045
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, start.y, 0.045
         msg.pose.orientation.w = 1.0
         cmd_pub.publish(msg)
+
+    # the first command after a reset is free (up to one step from the cell's own target, which may sit
+    # a few mm from the measured pose): send it, let it settle, and measure the flood from there
+    command(start.x)
+    graph_client.spin_for(1.0)
+    first = len(pusher)
+    for i in range(1, 501):
+        command(start.x + direction * 1e-4 * i)
         if i % 50 == 0:
             graph_client.spin_for(0.01)
 
@@ -145,7 +153,7 @@ def test_a_flood_of_small_steps_is_held_to_the_speed_limit(ros_graph, graph_clie
         return {kv.key: int(kv.value) for kv in diag[-1].status[0].values if kv.value.isdigit()} if diag else {}
 
     judged = ('accepted', 'too_fast', 'too_frequent', 'step_too_long')
-    graph_client.spin_until(lambda: sum(counts().get(k, 0) for k in judged) == 500, 20, 'all 500 commands judged')
+    graph_client.spin_until(lambda: sum(counts().get(k, 0) for k in judged) == 501, 20, 'all 501 commands judged')
     graph_client.spin_for(1.5)
     c = counts()
     assert c['too_fast'] + c['too_frequent'] > 0 and c['accepted'] >= 1, c
