@@ -32,12 +32,23 @@ LEVERS: dict[str, dict] = {
     'volume': {'decoder': 'volume'},
     'volume_silhouette': {'decoder': 'volume', 'silhouette_weight': 0.1, 'background_rays': 0.1},
 }
+# Schedule levers: a config lever's fields plus train_autoencoder options (the run resumes from a copy of
+# that lever's run, so both curves share everything up to the point where the schedule differs).
+SCHEDULES: dict[str, tuple[str, list[str]]] = {
+    'volume_silhouette_cooldown': ('volume_silhouette', ['--decay-from-cpu-minutes', '40',
+                                                         '--final-lr-fraction', '0.05']),
+}
 
 
 def lever_overrides(name: str) -> dict:
-    if name not in LEVERS:
-        raise SystemExit(f'learning_curve: unknown lever {name!r}; choose from {sorted(LEVERS)}')
-    return {**BASE, **LEVERS[name]}
+    config_lever = SCHEDULES[name][0] if name in SCHEDULES else name
+    if config_lever not in LEVERS:
+        raise SystemExit(f'learning_curve: unknown lever {name!r}; choose from {sorted({*LEVERS, *SCHEDULES})}')
+    return {**BASE, **LEVERS[config_lever]}
+
+
+def schedule_args(name: str) -> list[str]:
+    return SCHEDULES[name][1] if name in SCHEDULES else []
 
 
 def train(args: argparse.Namespace) -> int:
@@ -48,7 +59,7 @@ def train(args: argparse.Namespace) -> int:
     argv = ['--data', *args.data, '--out', str(out), '--config', 'cpu', '--set', *sets,
             '--cpu-minutes', str(args.cpu_minutes), '--snapshots', *map(str, args.snapshots),
             '--seed', str(args.seed), '--threads', str(args.threads), '--log-every', '50',
-            '--checkpoint-every', '250', '--preview-every', '100000', '--quiet']
+            '--checkpoint-every', '250', '--preview-every', '100000', '--quiet', *schedule_args(args.lever)]
     if args.resume:
         argv.append('--resume')
     print('learning_curve: train_autoencoder ' + ' '.join(argv), flush=True)
@@ -135,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     sub = p.add_subparsers(dest='command', required=True)
     t = sub.add_parser('train', help="train one lever's run with CPU-minute snapshots")
-    t.add_argument('--lever', required=True, choices=sorted(LEVERS))
+    t.add_argument('--lever', required=True, choices=sorted({*LEVERS, *SCHEDULES}))
     t.add_argument('--data', nargs='+', required=True, help='training bags (datagen output)')
     t.add_argument('--cpu-minutes', type=float, default=40.0)
     t.add_argument('--snapshots', type=float, nargs='+', default=[10, 20, 40])

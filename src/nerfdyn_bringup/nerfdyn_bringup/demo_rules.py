@@ -175,8 +175,9 @@ def end_decision(*, elapsed: float, timeout: float, startup_timeout: float, hold
         if solved_now:
             return Outcome(True, 'planner done; every goal object inside its region', EXIT_SOLVED)
         return Outcome(False, 'planner done, but the ground truth is not solved', EXIT_FAILED)
-    if planner_end == EndReason.REPLAN_BUDGET_SPENT and planner_state_for >= GIVE_UP_AFTER_S:
-        return Outcome(False, 'the planner gave up (replan budget spent)', EXIT_FAILED)
+    if planner_end in {e.value for e in EndReason if e.gave_up} and planner_state_for >= GIVE_UP_AFTER_S:
+        return Outcome(False, f'the planner gave up ({EndReason(planner_end).value.replace("_", " ")})',
+                       EXIT_FAILED)
     if not planner_ready and elapsed >= startup_timeout:
         return Outcome(False, f'start-up timeout: planner_node did not report within {startup_timeout:g} s',
                        EXIT_STARTUP)

@@ -315,6 +315,9 @@ def test_end_decision():
     assert _decide(planner_state='waiting', planner_end=EndReason.NONE, planner_state_for=100.0) is None
     o = _decide(planner_state='waiting', planner_end=spent, planner_state_for=demo_rules.GIVE_UP_AFTER_S)
     assert not o.success and 'gave up' in o.reason
+    for end in (EndReason.PUSH_BUDGET_SPENT, EndReason.TIME_BUDGET_SPENT, EndReason.EXECUTION_FAILED):
+        o = _decide(planner_state='waiting', planner_end=end, planner_state_for=demo_rules.GIVE_UP_AFTER_S)
+        assert not o.success and o.reason == f'the planner gave up ({end.value.replace("_", " ")})'
     # the graph: dies during start-up -> 2, later -> 1
     assert _decide(launcher_rc=2).exit_code == 2
     assert _decide(launcher_rc=1, planner_ready=False).exit_code == 2

@@ -1,6 +1,10 @@
 """The pieces every nerfdyn node is built from: its parameter table, rate-limited warnings, the calibration
 it may have to wait for, and its /diagnostics publisher.
 
+Housekeeping timers (encode polls, /diagnostics, the calibration wait) run on the steady clock
+(``steady_timer``): a ROS-clock timer stands still under ``use_sim_time`` whenever /clock does, e.g. after a
+replay ends, and would leave a queued observation unencoded.
+
 A node's parameters are one table, ``name: (default, description, constraints)`` (constraints: ``floats(lo, hi)``,
 ``ints(lo, hi)`` or ``{}``); ``declare_parameters`` declares them read-only with those descriptors (rclpy then
 rejects an out-of-range value at start-up: ``run_node`` exits 2 with one line) and ``run_node`` lists them in
@@ -17,7 +21,9 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.timer import Timer
 
 from nerfdyn_common.calibration import Calibration, CalibrationError, load_calibration
 from nerfdyn_common.node_runner import StartupError, guarded_publisher
@@ -25,6 +31,11 @@ from nerfdyn_common.status import ERROR, OK, RateLimiter
 from nerfdyn_common.topics import DIAGNOSTICS_TOPIC, RELIABLE, qos_profile
 
 CALIBRATION_RETRY_S = 0.25
+
+
+def steady_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
+    """A timer on the steady clock: it fires every ``period_s`` of real time whatever /clock does."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def floats(lo: float, hi: float) -> dict:
@@ -89,7 +100,7 @@ class CalibrationWaiter:
         self._timer = None
         if not self._try():
             node.get_logger().info(f'waiting for the calibration file {self.path}')
-            self._timer = node.create_timer(CALIBRATION_RETRY_S, self._retry)
+            self._timer = steady_timer(node, CALIBRATION_RETRY_S, self._retry)
 
     def _try(self) -> bool:
         if not self.path.exists():

@@ -171,8 +171,8 @@ class ModelNode(Node):
         self._diagnostics = kit.DiagnosticsPublisher(self)
         self.diagnostics_period = p['diagnostics_period']
         self._last_diag = time.monotonic()
-        self.create_timer(self.diagnostics_period, self._publish_diagnostics)
-        self.create_timer(min(POLL_S, self.gate.min_interval_s), self._encode_pending)
+        kit.steady_timer(self, self.diagnostics_period, self._publish_diagnostics)
+        kit.steady_timer(self, min(POLL_S, self.gate.min_interval_s), self._encode_pending)
         kit.CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up

@@ -92,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                         'the shapes, e.g. bf16=true) with a fresh optimizer; --steps counts the new steps')
     p.add_argument('--final-lr-fraction', type=float, default=1.0,
                    help='cosine learning-rate decay over --steps down to this fraction (default 1: constant)')
+    p.add_argument('--decay-from-cpu-minutes', type=float, default=None, metavar='M',
+                   help='a cool-down on CPU time instead of steps: the rate holds until M training CPU-minutes, '
+                        'then decays by a cosine to --final-lr-fraction at --cpu-minutes (a resumed run keeps '
+                        'its clock, so M may lie before the resume point)')
     p.add_argument('--object-table', help='object table YAML for the color masks (default: the sim palette)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
@@ -129,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError('--resume continues --out; --init starts a new run from a checkpoint: pick one')
         if not 0.0 < args.final_lr_fraction <= 1.0:
             raise ValueError(f'--final-lr-fraction must be in (0, 1], got {args.final_lr_fraction}')
+        if args.decay_from_cpu_minutes is not None and not 0.0 <= args.decay_from_cpu_minutes < args.cpu_minutes:
+            raise ValueError('--decay-from-cpu-minutes needs 0 <= M < --cpu-minutes, got '
+                             f'M={args.decay_from_cpu_minutes} with --cpu-minutes {args.cpu_minutes}')
         overrides = parse_overrides(args.set)
         cfg = named_config(args.config, **overrides)
         if args.resume:
@@ -152,10 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     floor = args.final_lr_fraction
     scene_cfg = replace(cfg, rays_per_step=cfg.rays_per_step // cfg.scenes_per_step)
 
-    def learning_rate(at_step: int) -> float:
-        progress = min(at_step / max(args.steps, 1), 1.0)
-        warm = min(1.0, (at_step + 1) / cfg.warmup_steps) if cfg.warmup_steps else 1.0
-        return warm * cfg.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
+    def rate(at_step: int, cpu_seconds: float) -> float:
+        return learning_rate(cfg, at_step, steps=args.steps, floor=floor, cpu_seconds=cpu_seconds,
+                             decay_from_cpu_minutes=args.decay_from_cpu_minutes, cpu_minutes=args.cpu_minutes)
     step, history = 0, []
     if args.resume and (out / 'train_state.pt').is_file():
         state = torch.load(out / 'train_state.pt', map_location=device, weights_only=True)
@@ -208,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu_at = time.process_time()
         model.train()
         for group in optimizer.param_groups:
-            group['lr'] = learning_rate(step)
+            group['lr'] = rate(step, cpu_spent)
         batch = [draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)]
         loss, rgb = net(batch)
         optimizer.zero_grad(set_to_none=True)
@@ -245,6 +251,20 @@ def main(argv: list[str] | None = None) -> int:
     if distributed:
         dist.destroy_process_group()
     return 0
+
+
+def learning_rate(cfg, step: int, *, steps: int, floor: float = 1.0, cpu_seconds: float = 0.0,
+                  decay_from_cpu_minutes: float | None = None, cpu_minutes: float = 0.0) -> float:
+    """The rate of training step ``step``: the config's warm-up, then a cosine from ``cfg.learning_rate``
+    down to ``floor`` times it, over ``steps`` steps, or (``decay_from_cpu_minutes`` set) held until that
+    much training CPU time and decayed from there until ``cpu_minutes``."""
+    if decay_from_cpu_minutes is None:
+        progress = min(step / max(steps, 1), 1.0)
+    else:   # on the training CPU clock, so the cool-down ends where --cpu-minutes stops the run
+        start = decay_from_cpu_minutes * 60
+        progress = min(max(cpu_seconds - start, 0.0) / max(cpu_minutes * 60 - start, 1e-9), 1.0)
+    warm = min(1.0, (step + 1) / cfg.warmup_steps) if cfg.warmup_steps else 1.0
+    return warm * cfg.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 def draw_sample(frames: list[SceneFrame], cfg, rng: np.random.Generator, device) -> TrainingSample:

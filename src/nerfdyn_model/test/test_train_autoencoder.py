@@ -130,3 +130,36 @@ def test_init_rejects_shape_changes_and_resume(bag_root, tmp_path, capsys):
     assert 'pick one' in capsys.readouterr().err
     assert main(_args(bag_root, tmp_path / 'z', 1, '--final-lr-fraction', '0')) == 2
     assert 'final-lr-fraction' in capsys.readouterr().err
+
+
+def test_the_cool_down_holds_the_rate_then_decays_on_cpu_time(tiny_cfg):
+    from nerfdyn_model.train_autoencoder import learning_rate
+
+    lr0 = tiny_cfg.learning_rate
+
+    def at(cpu_minutes: float) -> float:
+        return learning_rate(tiny_cfg, 10**6, steps=10, floor=0.05, cpu_seconds=cpu_minutes * 60,
+                             decay_from_cpu_minutes=40, cpu_minutes=140)
+
+    assert at(0) == at(40) == pytest.approx(lr0), 'held until the cool-down starts, whatever the step count'
+    assert at(90) == pytest.approx(lr0 * (0.05 + 0.95 * 0.5)), 'half way: the cosine midpoint'
+    assert at(140) == at(200) == pytest.approx(0.05 * lr0)
+    rates = [at(m) for m in range(40, 141, 5)]
+    assert rates == sorted(rates, reverse=True)
+    # without it, the cosine runs over --steps
+    assert learning_rate(tiny_cfg, 5, steps=10, floor=0.05) == pytest.approx(lr0 * (0.05 + 0.95 * 0.5))
+
+
+def test_a_cool_down_past_the_end_is_refused(bag_root, tmp_path, capsys):
+    assert main(_args(bag_root, tmp_path / 'c', 1, '--cpu-minutes', '10', '--decay-from-cpu-minutes', '10')) == 2
+    assert 'decay-from-cpu-minutes' in capsys.readouterr().err
+    assert main(_args(bag_root, tmp_path / 'd', 1, '--decay-from-cpu-minutes', '5')) == 2   # no --cpu-minutes
+
+
+def test_a_cool_down_run_trains_at_falling_rates(bag_root, tmp_path, tiny_cfg):
+    out = tmp_path / 'cool'
+    assert main(_args(bag_root, out, 6, '--cpu-minutes', '30', '--decay-from-cpu-minutes', '0',
+                      '--final-lr-fraction', '0.1')) == 0
+    rates = [h['lr'] for h in json.loads((out / 'metrics.json').read_text())['history']]
+    assert len(rates) == 3 and all(0.1 * tiny_cfg.learning_rate <= r <= tiny_cfg.learning_rate for r in rates)
+    assert rates == sorted(rates, reverse=True)

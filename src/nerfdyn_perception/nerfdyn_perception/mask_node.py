@@ -87,7 +87,7 @@ class MaskNode(Node):
         self._label_pubs = {}
         self._last_diag = time.monotonic()
         self._diagnostics = kit.DiagnosticsPublisher(self)
-        self.create_timer(self.diagnostics_period, self._publish_diagnostics)
+        kit.steady_timer(self, self.diagnostics_period, self._publish_diagnostics)
         kit.CalibrationWaiter(self, self.calibration_path, self._set_up, self._warn)
 
     # ------------------------------------------------------------------ set-up

@@ -28,7 +28,14 @@ planner_node:
     hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m: replan when an observed center is this far from the plan's
-    max_replans: 20                        # plans per task before giving up (state waiting: no plan found)
+    max_replans: 20                        # plans per task before giving up (end_reason replan_budget_spent)
+    # task budgets; a *_per_box value > 0 scales with the boxes the task places and replaces the fixed one
+    plans_per_box: 0                       # plans per box (0 = max_replans)
+    max_failed_executions: 0               # give up after the plan failed to execute this often (paper: 10; 0 = off)
+    max_pushes: 0                          # commands per task (0 = no limit)
+    pushes_per_box: 0                      # commands per box (0 = max_pushes)
+    max_task_seconds: 0.0                  # wall time per task from its first cycle (0 = no limit)
+    task_seconds_per_box: 0.0              # wall time per box (0 = max_task_seconds)
     # timing
     max_observation_age_s: 5.0             # no command from an older observation (a cycle takes 0.5-2 s here)
     max_speed: 0.2                         # m/s: a faster command is held (the cell rejects > 0.25 m/s)

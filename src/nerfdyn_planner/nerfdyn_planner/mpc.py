@@ -28,6 +28,8 @@ class MPCConfig:
     action_noise: float = 0.5        # rad: direction noise of the sampled sequences around the plan's
     replan_threshold: float = 0.025  # m: max center deviation (any object) before replanning
     max_replans: int = 20
+    max_failed_executions: int = 0   # the paper's criterion: give up once a plan failed to execute this many
+                                     # times (a replan while a plan was being followed); 0 = no limit
     pusher_weight: float = 0.5       # weight of the pusher in the tracking cost
     reuse_plan: bool = True          # a replan first tries the rest of the old plan from the new state
                                      # (kept if the model says it still solves; else a branch to grow on)
@@ -68,6 +70,7 @@ class MPCController:
         self.plan: PlanResult | None = None
         self.index = 0
         self.replans = 0
+        self.failed_executions = 0      # replans of a plan that was being followed (deviation or used up)
         self.planning_seconds = 0.0
         self.plans: list[dict] = []
 
@@ -76,7 +79,7 @@ class MPCController:
         replan budget (a new attempt at the task, e.g. after a pause), not just a new plan."""
         self.plan, self.index = None, 0
         if budget:
-            self.replans = 0
+            self.replans = self.failed_executions = 0
 
     def undo_step(self) -> None:
         """The last returned action was not executed (e.g. its observation went stale while planning)."""
@@ -119,9 +122,13 @@ class MPCController:
             self.plan = None                          # the set of seen objects changed
         dev = self.deviation(state)
         if self.plan is None or self.index >= len(self.plan.actions) or dev > self.cfg.replan_threshold:
-            if self.replans >= self.cfg.max_replans:
-                return Decision(None, 'no_plan', self.plan, self.index, 0.0, dev,
-                                {'reason': 'replan budget spent', 'budget_spent': True})
+            if self.plan is not None and len(self.plan.actions):
+                self.failed_executions += 1       # the plan being followed did not get the task done
+            spent = self._budget_spent()
+            if spent is not None:
+                followed, self.plan = self.plan, None
+                return Decision(None, 'no_plan', followed, self.index, 0.0, dev,
+                                {'reason': spent[1], 'budget_spent': spent[0]})
             planning = self._replan(state)
             status = 'replanned'
             if len(self.plan.actions) == 0:
@@ -129,6 +136,15 @@ class MPCController:
         action = self._track(state)
         self.index += 1
         return Decision(action, status, self.plan, self.index, planning, dev)
+
+    def _budget_spent(self) -> tuple[str, str] | None:
+        """(which budget, why in words) once no more plans may be made, else None."""
+        if self.replans >= self.cfg.max_replans:
+            return 'plans', f'replan budget spent ({self.replans} plans)'
+        limit = self.cfg.max_failed_executions
+        if limit and self.failed_executions >= limit:
+            return 'failed_executions', f'the plan failed to execute {self.failed_executions} times'
+        return None
 
     def _track(self, state) -> np.ndarray:
         """The first action of the sampled sequence that best follows the plan's next centers."""

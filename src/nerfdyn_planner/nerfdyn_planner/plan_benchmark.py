@@ -27,6 +27,11 @@ RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_step
                'shortcut')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
+# task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
+BUDGET_OPTIONS = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
+OFF_WHEN_ZERO = ('max_failed_executions', *BUDGET_OPTIONS[1:])
+BUDGET_ENDS = {'pushes': 'push_budget', 'plans': 'no_plan', 'seconds': 'time_budget',
+               'failed_executions': 'execution_failed'}
 # options whose flag is not their field's name (MPCConfig.pusher_weight is not RRTConfig.pusher_weight)
 FLAG_NAMES = {'pusher_weight': 'tracking-pusher-weight'}
 
@@ -47,6 +52,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     import torch  # noqa: F401  (threads are set by the caller)
 
     from nerfdyn_perception.masks import Masker, load_object_table
+    from nerfdyn_planner.budget import BudgetConfig
     from nerfdyn_planner.mpc import MPCConfig
     from nerfdyn_planner.rrt import RRTConfig
     from nerfdyn_planner.safety import EnvelopeConfig
@@ -62,10 +68,12 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     rrt = RRTConfig(max_samples=args.max_samples, max_seconds=args.max_seconds, node_selection=selection,
                     seed=seed, batch=args.batch, **_given(args, *RRT_OPTIONS))
     clock = {'now': 0.0}
-    mpc = MPCConfig(max_replans=args.max_replans, **_given(args, *MPC_OPTIONS))
+    mpc = MPCConfig(max_replans=args.max_replans, max_failed_executions=args.max_failed_executions,
+                    **_given(args, *MPC_OPTIONS))
+    budget = BudgetConfig(**{k: getattr(args, k) for k in BUDGET_OPTIONS})
     # the in-process cell executes each command before the next is computed: no speed limit to keep
     session = PlanningSession(model, task, masker.table.names, rrt, mpc, EnvelopeConfig(limit_speed=False),
-                              clock=lambda: clock['now'], **_given(args, *SESSION_OPTIONS))
+                              clock=lambda: clock['now'], budget=budget, **_given(args, *SESSION_OPTIONS))
     t0 = time.monotonic()
     pushes, status, reason = 0, 'timeout', None
     trace: list[dict] = []
@@ -92,9 +100,9 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
                 break
             if res.command is None:
                 # a search that found no action at all is tried again (next seed) while plans remain, as
-                # planner_node does; the task ends when the plan budget is spent
-                if res.status == 'no_plan' and session.controller.replans >= args.max_replans:
-                    status, reason = res.status, res.reason
+                # planner_node does; the task ends when one of its budgets is spent
+                if res.budget_spent is not None:
+                    status, reason = BUDGET_ENDS[res.budget_spent], res.reason
                     break
                 continue
             step = cell.command_pusher(res.command)
@@ -106,8 +114,9 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
             if cell.objects_outside_workspace():
                 status, reason = 'object_left_workspace', ','.join(cell.objects_outside_workspace())
                 break
-            if pushes >= args.max_pushes:
-                status = 'push_budget'
+            spent = session.budget.spent(session.pushes, session.task_seconds)
+            if spent is not None:              # (the next cycle would say so, after one more render)
+                status = BUDGET_ENDS[spent]
                 break
         poses = cell.object_poses()
         truth = {o.name: poses[i, :2] for i, o in enumerate(cell.scene.objects)}
@@ -116,7 +125,8 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     return {
         'config': config, 'objects': n, 'seed': seed, 'success': bool(task.solved(truth)),
         'model_says_done': status == 'done', 'end': status, 'reason': reason, 'pushes': pushes,
-        'replans': summary['replans'], 'planning_seconds': summary['planning_seconds'],
+        'replans': summary['replans'], 'failed_executions': summary['failed_executions'],
+        'budget': summary['budget'], 'planning_seconds': summary['planning_seconds'],
         'first_plan_solved': bool(first.get('solved', False)), 'first_plan_tree_size': first.get('tree_size'),
         'tree_sizes': [p['tree_size'] for p in summary['plans']],
         'expansions': sum(p['expansions'] for p in summary['plans']),
@@ -167,12 +177,25 @@ def markdown(summary: dict, args: dict, commands: list[str]) -> str:
             lines.append(f"| {config} | {n} | {s['tasks']} | {s['success_rate'] * 100:.0f} % | {tree} | "
                          f"{s['median_planning_seconds']:.1f} | {eps} | {s['median_pushes']:.0f} |")
     lines.append('')
-    lines.append(f"Budgets per plan: {args['max_samples']} samples or {args['max_seconds']:g} s; at most "
-                 f"{args['max_pushes']} pushes and {args['max_replans']} plans per task; "
-                 f"{args['image_size']}×{args['image_size']} cameras. Commands:")
+    lines.append(f"Budgets per plan: {args['max_samples']} samples or {args['max_seconds']:g} s; per task: "
+                 f"{describe_budgets(args)}; {args['image_size']}×{args['image_size']} cameras. Commands:")
     lines.append('')
     lines += [f'    {c}' for c in commands]
     return '\n'.join(lines) + '\n'
+
+
+def describe_budgets(args: dict) -> str:
+    """The per-task budgets of a run's arguments in words (runs from before an option existed lack it)."""
+    def either(per_box: str, fixed: str, unit: str) -> str | None:
+        if args.get(per_box):
+            return f'{args[per_box]:g} {unit} per box'
+        return f'{args[fixed]:g} {unit}' if args.get(fixed) else None
+
+    parts = [either('pushes_per_box', 'max_pushes', 'pushes'), either('plans_per_box', 'max_replans', 'plans'),
+             either('task_seconds_per_box', 'max_task_seconds', 's')]
+    if args.get('max_failed_executions'):
+        parts.append(f"{args['max_failed_executions']} failed executions")
+    return 'at most ' + ', '.join(p for p in parts if p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -219,9 +242,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "placed (its region is shrunk by this, not goal_margin); default: PlanningSession's")
     p.add_argument('--goal-margin', type=float,
                    help="plan for goal regions shrunk by this much (m) on each side; default: PlanningSession's")
-    p.add_argument('--max-pushes', type=int, default=60)
-    p.add_argument('--max-cycles', type=int, default=120)
-    p.add_argument('--max-replans', type=int, default=8)
+    p.add_argument('--max-pushes', type=int, default=60, help='pusher commands per task (0: no limit)')
+    p.add_argument('--pushes-per-box', type=int, default=0,
+                   help='pusher commands per box the task places (replaces --max-pushes; 0: not used)')
+    p.add_argument('--max-cycles', type=int, default=120, help='planning cycles per task')
+    p.add_argument('--max-replans', type=int, default=8, help='plans (LS-RRT searches) per task')
+    p.add_argument('--plans-per-box', type=int, default=0,
+                   help='plans per box the task places (replaces --max-replans; 0: not used)')
+    p.add_argument('--max-task-seconds', type=float, default=0.0, help='wall time per task (0: no limit)')
+    p.add_argument('--task-seconds-per-box', type=float, default=0.0,
+                   help='wall time per box the task places (replaces --max-task-seconds; 0: not used)')
+    p.add_argument('--max-failed-executions', type=int, default=0,
+                   help="a task fails once its plan failed to execute this many times (the paper's Table 1: 10; "
+                        '0: no limit)')
     p.add_argument('--image-size', type=int, default=64)
     p.add_argument('--autoencoder', help='autoencoder checkpoint (default: shipped)')
     p.add_argument('--dynamics-full', help='full dynamics checkpoint (default: shipped)')
@@ -258,10 +291,10 @@ def merge(paths: list[str], out: Path) -> int:
 
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
-            'max_cycles', *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS)
+            'max_cycles', 'max_failed_executions', *BUDGET_OPTIONS[1:], *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS)
     out = []
     for k in keys:
-        if a.get(k) is None:               # runs from before the option existed, or its default
+        if a.get(k) is None or (k in OFF_WHEN_ZERO and not a[k]):   # runs from before the option existed, or off
             continue
         v, flag = a[k], FLAG_NAMES.get(k, k.replace('_', '-'))
         if isinstance(v, bool):

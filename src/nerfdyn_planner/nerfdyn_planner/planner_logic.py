@@ -26,7 +26,8 @@ Rules (docs/design.md and planner_node's docstring):
   command's time, the measured pose), discards the cycle in flight and plans afresh.
 
 States (``nerfdyn_common.status.PlannerState``): ``planning``, ``executing``, ``done``, ``paused``, ``waiting``,
-with a reason in words and an ``EndReason`` (``solved``, ``replan_budget_spent`` or ``none``); ``report`` gives
+with a reason in words and an ``EndReason`` (``solved``, ``none``, or the budget that made it give up:
+``replan_budget_spent``, ``push_budget_spent``, ``time_budget_spent``, ``execution_failed``); ``report`` gives
 them and the counters under the fixed keys of ``nerfdyn_common.status.PlannerKey``.
 Pure module: threading, numpy and the planner's own modules; no rclpy.
 """
@@ -38,12 +39,14 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from nerfdyn_common.status import OK, WARN, EndReason, PlannerState
 from nerfdyn_common.status import PlannerKey as K
+from nerfdyn_planner import budget as B
+from nerfdyn_planner.budget import BudgetConfig
 from nerfdyn_planner.mpc import MPCConfig
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.safety import ENVELOPE_REASONS, EnvelopeConfig
@@ -53,6 +56,8 @@ PLANNING, EXECUTING, DONE, PAUSED, WAITING = (PlannerState.PLANNING, PlannerStat
 STATES = tuple(PlannerState)
 DISABLED = 'disabled'
 NO_PUSHER_POSE = 'no pusher pose'
+BUDGET_END_REASONS = {B.PLANS: EndReason.REPLAN_BUDGET_SPENT, B.PUSHES: EndReason.PUSH_BUDGET_SPENT,
+                      B.SECONDS: EndReason.TIME_BUDGET_SPENT, B.FAILED_EXECUTIONS: EndReason.EXECUTION_FAILED}
 
 
 class CycleAborted(Exception):
@@ -126,6 +131,7 @@ class PlannerSettings:
     mpc: MPCConfig
     envelope: EnvelopeConfig
     loop: LoopConfig
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
 
 
 def _pair(values: Mapping, name: str) -> tuple[float, float]:
@@ -141,7 +147,8 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     Keys: max_samples, max_seconds, rrt_batch, seed, steer, contact_tolerance, push_rollouts, push_rollout_steps,
     shortcut, replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height,
     max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance (and optionally
-    max_speed, max_command_rate_hz). Raises
+    max_speed, max_command_rate_hz, max_failed_executions and the task budgets max_pushes, pushes_per_box,
+    plans_per_box, max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises
     ``ValueError`` naming the parameter at fault.
     The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
     """
@@ -169,8 +176,16 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
         raise ValueError(f'parameter replan_threshold: must be > 0 m, got {values["replan_threshold"]}')
     if int(values['max_replans']) < 1:
         raise ValueError(f'parameter max_replans: must be >= 1, got {values["max_replans"]}')
+    if int(values.get('max_failed_executions', 0)) < 0:
+        raise ValueError(f'parameter max_failed_executions: must be >= 0, got {values["max_failed_executions"]}')
     mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']),
-                    reuse_plan=bool(values['reuse_plan']))
+                    reuse_plan=bool(values['reuse_plan']),
+                    max_failed_executions=int(values.get('max_failed_executions', 0)))
+    budget_names = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
+    try:
+        budget = BudgetConfig(**{k: type(getattr(BudgetConfig, k))(values[k]) for k in budget_names if k in values})
+    except ValueError as exc:
+        raise ValueError(f'task budget parameters ({", ".join(budget_names)}): {exc}') from None
     try:
         loop = LoopConfig(command_settle_s=float(values['command_settle_s']),
                           observation_timeout_s=float(values['observation_timeout_s']),
@@ -178,7 +193,7 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
                           pusher_tolerance=float(values['pusher_tolerance']))
     except ValueError as exc:
         raise ValueError(f'parameter {exc}') from None
-    return PlannerSettings(rrt, mpc, envelope, loop)
+    return PlannerSettings(rrt, mpc, envelope, loop, budget)
 
 
 def task_problems(goal_names: Sequence[str], table_names: Sequence[str], table_roles: Sequence[str]) -> list[str]:
@@ -525,9 +540,9 @@ class PlannerLoop:
                 self._set_state(DONE, 'the model sees every goal object in its region', end=EndReason.SOLVED)
             elif status == 'no_plan':
                 self.counts['no_plan'] += 1
-                spent = d is not None and bool(d.info.get('budget_spent'))
-                self._set_state(WAITING, f'no plan found ({reason})',
-                                end=EndReason.REPLAN_BUDGET_SPENT if spent else EndReason.NONE)
+                end = BUDGET_END_REASONS.get(result.budget_spent, EndReason.NONE)
+                self._set_state(WAITING, f'gave up: {reason}' if end.gave_up else f'no plan found ({reason})',
+                                end=end)
             elif status == 'rejected':
                 self._set_state(WAITING, f'command rejected by the safety envelope ({reason})')
             elif status == 'encode_failed':

@@ -142,7 +142,19 @@ PARAMETERS: dict[str, tuple] = {
                            'not where the images put it (they are off by up to 2 cm when boxes occlude it)', {}),
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
                          floats(1e-4, 1.0)),
-    'max_replans': (20, 'plans per task before giving up (no_plan)', ints(1, 1_000_000)),
+    'max_replans': (20, 'plans per task before giving up (end_reason replan_budget_spent)', ints(1, 1_000_000)),
+    'plans_per_box': (0, 'plans per box the task places (replaces max_replans; 0 = use max_replans)',
+                      ints(0, 1_000_000)),
+    'max_failed_executions': (0, "give up once a plan failed to execute this many times, the paper's criterion is "
+                                 '10 (end_reason execution_failed; 0 = no limit)', ints(0, 1_000_000)),
+    'max_pushes': (0, 'pusher commands per task before giving up (end_reason push_budget_spent; 0 = no limit)',
+                   ints(0, 100_000_000)),
+    'pushes_per_box': (0, 'pusher commands per box the task places (replaces max_pushes; 0 = use max_pushes)',
+                       ints(0, 1_000_000)),
+    'max_task_seconds': (0.0, 'wall time per task from its first cycle before giving up (end_reason '
+                              'time_budget_spent; 0 = no limit)', floats(0.0, 1e7)),
+    'task_seconds_per_box': (0.0, 'wall time per box the task places (replaces max_task_seconds; 0 = use '
+                                  'max_task_seconds)', floats(0.0, 1e6)),
     'max_observation_age_s': (5.0, 'no command from an observation older than this (s)', floats(0.0, 60.0)),
     'command_settle_s': (0.4, 'an observation stamped less than this (s) after the last command does not show its '
                               'effect yet and is dropped', floats(0.0, 60.0)),
@@ -225,7 +237,8 @@ class PlannerNode(Node):
         s = self.settings
         self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
                                        goal_margin=float(p['goal_margin']), hold_margin=float(p['hold_margin']),
-                                       place_pusher=bool(p['place_pusher']))
+                                       place_pusher=bool(p['place_pusher']), budget=s.budget)
+        self.get_logger().info(f'task budget: {self.session.budget.describe()} for {len(self.task.goals)} boxes')
         self.loop = PlannerLoop(self.session, s.loop, enabled=p['autostart'], now_s=self._now_s, model=self.model,
                                 warn=self.get_logger().warn,
                                 reason=f'waiting for the calibration file {self.calibration_path}')

@@ -4,7 +4,9 @@
 must replan) and turns the chosen action into a pusher pose command through the safety envelope: the
 command is a step from the envelope's reference (the last accepted command, or the measured pusher
 position before the first), inside the workspace, at push height, from a fresh observation. If the
-envelope rejects it, nothing is sent and the reason is counted.
+envelope rejects it, nothing is sent and the reason is counted. The task's budgets (``budget``: pushes,
+plans and seconds, fixed or per box) end it: a cycle after one is spent sends nothing and says which in
+``CycleResult.budget_spent``.
 """
 
 from __future__ import annotations
@@ -12,10 +14,11 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from nerfdyn_planner.budget import BudgetConfig
 from nerfdyn_planner.mpc import Decision, MPCConfig, MPCController
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.safety import STALE_OBSERVATION, EnvelopeConfig, SafetyEnvelope
@@ -42,6 +45,7 @@ class CycleResult:
     cycle_seconds: float = 0.0
     centers: dict = field(default_factory=dict)
     pusher_error: float | None = None     # m: the encoded pusher's xy distance from where the robot has it
+    budget_spent: str | None = None       # the budget that ended the task (nerfdyn_planner.budget), if one did
 
 
 def shrink_goals(task: Task, margin: float) -> Task:
@@ -71,7 +75,7 @@ class PlanningSession:
     def __init__(self, model, task: Task, label_names: Sequence[str], rrt: RRTConfig | None = None,
                  mpc: MPCConfig | None = None, envelope: EnvelopeConfig | None = None, goal_margin: float = GOAL_MARGIN,
                  clock=None, place_pusher: bool = True, clean_pusher_tolerance: float = 0.004,
-                 hold_margin: float = HOLD_MARGIN):
+                 hold_margin: float = HOLD_MARGIN, budget: BudgetConfig | None = None):
         self.model = model
         self.task = task
         # the robot knows where its pusher is (the envelope's reference: the last command it reached, or
@@ -95,20 +99,32 @@ class PlanningSession:
         self.planning_task = shrink_goals(task, goal_margin)
         self._held_goals = shrink_goals(task, hold_margin).goals if hold_margin < goal_margin else None
         self.label_names = tuple(label_names)
-        self.controller = MPCController(model, self.planning_task, label_names, rrt, mpc)
+        mpc = mpc or MPCConfig()
+        self.budget = (budget or BudgetConfig()).for_task(len(task.goals), mpc.max_replans)
+        self.controller = MPCController(model, self.planning_task, label_names, rrt,
+                                        replace(mpc, max_replans=self.budget.plans))
         self.envelope = SafetyEnvelope(envelope)
         self.statuses: Counter[str] = Counter()
         self.cycles = 0
+        self.pushes = 0                           # commands returned in this attempt at the task
+        self._started: float | None = None        # monotonic time of this attempt's first cycle
 
     def set_pusher_position(self, position) -> bool:
         """The measured pusher position (x, y, z) m (robot proprioception); anchors the first command."""
         return self.envelope.set_reference(position)
 
     def reset(self) -> None:
-        """Start over (new task, after a pause): the next cycle plans from its observation."""
+        """Start over (new task, after a pause): the next cycle plans from its observation, every budget
+        refilled."""
         self.controller.reset(budget=True)
         self.envelope.reset()
         self._pusher_template = None
+        self.pushes, self._started = 0, None
+
+    @property
+    def task_seconds(self) -> float:
+        """Wall time since this attempt's first cycle (s)."""
+        return 0.0 if self._started is None else time.monotonic() - self._started
 
     def cycle(self, observation, now_s: float | None = None, observation_stamp_s: float | None = None) -> CycleResult:
         """One cycle on a perception ``MultiViewObservation``."""
@@ -116,6 +132,12 @@ class PlanningSession:
         now_s = time.time() if now_s is None else now_s
         stamp = observation.stamp_ns * 1e-9 if observation_stamp_s is None else observation_stamp_s
         self.cycles += 1
+        if self._started is None:
+            self._started = t0
+        spent = self.budget.spent(self.pushes, self.task_seconds)
+        if spent is not None:
+            return self._done(CycleResult(None, 'no_plan', f'{spent} budget spent ({self.budget.describe()})',
+                                          budget_spent=spent), t0)
         try:
             state = self.model.encode_observation(observation)
         except (ValueError, RuntimeError) as exc:
@@ -134,7 +156,8 @@ class PlanningSession:
         decision = self.controller.step(state)
         if decision.action is None:
             return self._done(CycleResult(None, decision.status, decision.info.get('reason'), decision, t_enc,
-                                          centers=centers, pusher_error=pusher_error), t0)
+                                          centers=centers, pusher_error=pusher_error,
+                                          budget_spent=decision.info.get('budget_spent')), t0)
         if ref is None:
             return self._done(CycleResult(None, 'rejected', 'no_reference', decision, t_enc, centers=centers), t0)
         command = self.envelope.clamp_step(ref[:2] + decision.action)
@@ -148,6 +171,7 @@ class PlanningSession:
         if reason is not None:
             self.controller.reset()            # the plan assumed this step: plan again next cycle
             return self._done(CycleResult(None, 'rejected', reason, decision, t_enc, centers=centers), t0)
+        self.pushes += 1
         return self._done(CycleResult(command, decision.status, None, decision, t_enc, centers=centers,
                                       pusher_error=pusher_error), t0)
 
@@ -180,4 +204,6 @@ class PlanningSession:
     def summary(self) -> dict:
         c = self.controller
         return {'cycles': self.cycles, 'statuses': dict(self.statuses), 'replans': c.replans,
+                'failed_executions': c.failed_executions, 'pushes': self.pushes,
+                'budget': {'pushes': self.budget.pushes, 'plans': self.budget.plans, 'seconds': self.budget.seconds},
                 'planning_seconds': c.planning_seconds, 'envelope': self.envelope.summary(), 'plans': c.plans}

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from nerfdyn_common.status import EndReason, PlannerKey, PlannerState
+from nerfdyn_planner.budget import BudgetConfig
 from nerfdyn_planner.mpc import Decision, MPCConfig
 from nerfdyn_planner.planner_logic import (
     DISABLED,
@@ -59,6 +60,11 @@ def test_settings_from_parameters():
     assert (s.mpc.replan_threshold, s.mpc.max_replans, s.mpc.reuse_plan) == (0.02, 7, False)
     assert s.envelope.push_height == 0.045 and s.envelope.max_observation_age_s == 1.0
     assert s.loop == LoopConfig(0.4, 2.0, 1.0, 0.005)
+    assert s.budget == BudgetConfig() and s.mpc.max_failed_executions == 0      # budgets off when not given
+    b = settings_from_parameters({**PARAMS, 'pushes_per_box': 40, 'plans_per_box': 4, 'max_task_seconds': 600,
+                                  'max_failed_executions': 10})
+    assert b.budget == BudgetConfig(pushes_per_box=40, plans_per_box=4, max_task_seconds=600.0)
+    assert b.mpc.max_failed_executions == 10
 
 
 @pytest.mark.parametrize('change,text', [
@@ -73,6 +79,8 @@ def test_settings_from_parameters():
     ({'replan_threshold': 0.0}, 'replan_threshold'),
     ({'max_replans': 0}, 'max_replans'),
     ({'observation_timeout_s': 0.0}, 'observation_timeout_s'),
+    ({'pushes_per_box': -2}, 'pushes_per_box'),
+    ({'max_failed_executions': -1}, 'max_failed_executions'),
 ])
 def test_bad_parameters_name_the_parameter(change, text):
     with pytest.raises(ValueError, match=text):
@@ -303,13 +311,16 @@ def test_cycles_without_a_command(status, reason, text):
     assert t.loop.report()[2][PlannerKey.END_REASON] == EndReason.NONE
 
 
-def test_a_spent_replan_budget_is_an_end_reason_and_a_new_state_clears_it():
+@pytest.mark.parametrize('budget, end', [('plans', 'replan_budget_spent'), ('pushes', 'push_budget_spent'),
+                                         ('seconds', 'time_budget_spent'), ('failed_executions', 'execution_failed')])
+def test_a_spent_budget_is_an_end_reason_and_a_new_state_clears_it(budget, end):
     t = Loop()
-    spent = Decision(None, 'no_plan', None, 0, 0.0, 0.0, {'reason': 'replan budget spent', 'budget_spent': True})
-    assert t.finish(t.job(), CycleResult(None, 'no_plan', 'replan budget spent', spent))
+    spent = Decision(None, 'no_plan', None, 0, 0.0, 0.0, {'reason': 'spent', 'budget_spent': budget})
+    assert t.finish(t.job(), CycleResult(None, 'no_plan', f'{budget} spent', spent, budget_spent=budget))
     values = t.loop.report()[2]
     assert values[PlannerKey.STATE] == PlannerState.WAITING == 'waiting'
-    assert values[PlannerKey.END_REASON] == EndReason.REPLAN_BUDGET_SPENT == 'replan_budget_spent'
+    assert values[PlannerKey.END_REASON] == end and EndReason(end).gave_up
+    assert values[PlannerKey.REASON] == f'gave up: {budget} spent'
     assert t.loop.set_enabled(False)[0]
     assert t.loop.report()[2][PlannerKey.END_REASON] == EndReason.NONE
 

@@ -482,3 +482,71 @@ def test_push_rollout_aims_center_then_nearest_point_then_jittered():
     assert np.allclose(rrt._aim(region, xy, 1), (0.09, 0.04))    # the nearest corner, 1 cm inside
     jittered = rrt._aim(region, xy, 2)
     assert region.contains(jittered) and not np.allclose(jittered, region.center)
+
+
+def _glued_world(states, actions):
+    """A world where the discs do not move: the pusher slides over them (every push plan fails)."""
+    out = []
+    for s, a in zip(states, actions, strict=True):
+        com = s.com.clone()
+        com[s.pusher, :2] += a
+        out.append(ToyState(com, s.labels, s.pusher))
+    return out
+
+
+def test_mpc_gives_up_after_max_failed_executions_as_the_paper_counts_them():
+    """Each plan's execution fails (the disc is glued down): the third failure ends the task, for good,
+    until a reset refills the budget. The first plan is no failure, so three failures take three plans."""
+    mpc = MPCController(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(max_samples=3000, seed=0),
+                        MPCConfig(candidates=1, replan_threshold=0.01, max_replans=50, max_failed_executions=3))
+    s = _state((-0.10, 0.0), (-0.04, 0.0))
+    for _ in range(200):
+        d = mpc.step(s)
+        if d.action is None:
+            break
+        s = _glued_world([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    assert d.status == 'no_plan' and d.info['budget_spent'] == 'failed_executions'
+    assert 'failed to execute 3 times' in d.info['reason']
+    assert (mpc.failed_executions, mpc.replans) == (3, 3)
+    assert mpc.step(s).info['budget_spent'] == 'failed_executions'          # it stays given up
+    mpc.reset(budget=True)
+    assert mpc.failed_executions == 0 and mpc.step(s).status == 'replanned'
+
+
+def test_the_replan_budget_is_counted_by_the_controller():
+    mpc = MPCController(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(max_samples=3000, seed=0),
+                        MPCConfig(candidates=1, replan_threshold=0.01, max_replans=2))
+    s = _state((-0.10, 0.0), (-0.04, 0.0))
+    for _ in range(200):
+        d = mpc.step(s)
+        if d.action is None:
+            break
+        s = _glued_world([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    assert d.info['budget_spent'] == 'plans' and mpc.replans == 2 and mpc.failed_executions == 2
+
+
+@pytest.mark.parametrize('boxes', [1, 2])
+def test_session_push_budget_scales_with_the_boxes_the_task_places(boxes):
+    from nerfdyn_planner.budget import BudgetConfig
+    from nerfdyn_planner.session import PlanningSession
+
+    goals = {'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
+             'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)}
+    task = Task(dict(list(goals.items())[:boxes]))
+    session = PlanningSession(_ToySession(), task, NAMES, RRTConfig(max_samples=3000, seed=0),
+                              MPCConfig(max_replans=3), budget=BudgetConfig(max_pushes=100, pushes_per_box=2,
+                                                                            plans_per_box=4))
+    assert (session.budget.pushes, session.budget.plans, session.budget.seconds) == (2 * boxes, 4 * boxes, None)
+    assert session.controller.cfg.max_replans == 4 * boxes
+    session.set_pusher_position([-0.12, 0.0, 0.045])
+    s = _state((-0.12, 0.0), (-0.04, 0.0), (0.0, 0.1))
+    for i in range(2 * boxes):
+        res = session.cycle(_Obs(s), now_s=10.0 + i, observation_stamp_s=10.0 + i)
+        assert res.command is not None and res.budget_spent is None
+        s = session.model.step_batch([s], torch.as_tensor(res.command[None, :2] - s.com[0, :2].numpy(),
+                                                           dtype=torch.float32))[0]
+    res = session.cycle(_Obs(s), now_s=20.0, observation_stamp_s=20.0)
+    assert res.command is None and res.budget_spent == 'pushes' and 'pushes budget spent' in res.reason
+    assert session.summary()['pushes'] == 2 * boxes
+    session.reset()                                                    # a new attempt: budgets refilled
+    assert session.pushes == 0 and session.budget.spent(session.pushes, session.task_seconds) is None
