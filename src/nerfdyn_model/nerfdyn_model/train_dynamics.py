@@ -293,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--val-fraction', type=float, default=0.05)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=0)
+    p.add_argument('--cache-only', action='store_true',
+                   help='encode the bags into the latent cache (and their occupancy), then stop: run several at once '
+                        'on parts of the bags to use every core, then train on all of them')
     p.add_argument('--quiet', action='store_true')
     return p
 
@@ -370,6 +373,9 @@ def main(argv: list[str] | None = None) -> int:
     wm = WorldModel(ae, kappa=cfg.occupancy_threshold)
     cache_occupancy(wm, paths, progress=not args.quiet)
     encode_seconds = time.monotonic() - t0
+    if args.cache_only:
+        print(f'train_dynamics: {len(paths)} bags in the cache {cache} ({encode_seconds:.0f} s)')
+        return 0
     n_val = min(max(1, int(len(paths) * args.val_fraction)), len(paths) - 1)
     order = rng.permutation(len(paths))
     val_paths = [paths[i] for i in sorted(order[:n_val])]

@@ -267,6 +267,12 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
 
     ae_path = save_checkpoint(tmp_path / 'ae.pt', model)
     out = tmp_path / 'run'
+    # --cache-only fills the cache (as parts of the bags would, one process each) and trains nothing
+    rc = main(['--data', str(bag_root), '--out', str(out), '--autoencoder', str(ae_path), '--cache-only', '--quiet'])
+    assert rc == 0 and not (out / 'dynamics.pt').exists()
+    cached = sorted((tmp_path / 'latents' / bag_root.name).glob('*.npz'))
+    assert cached
+    stamps = [p.stat().st_mtime_ns for p in cached]
     rc = main(['--data', str(bag_root), '--out', str(out), '--autoencoder', str(ae_path), '--steps', '400',
                '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01'])
     assert rc == 0
@@ -276,6 +282,7 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     _, extra = load_dynamics(out / "dynamics.pt")
     assert extra['steps'] == 400 and (out / 'loss.png').is_file()
     assert (tmp_path / 'latents' / bag_root.name / 'cache.json').is_file()
+    assert [p.stat().st_mtime_ns for p in cached] == stamps, 'the training run used the cache, encoded nothing'
 
     # fine-tuning on 3-step rollouts starts from those weights (its step-0 validation is the final one)
     tuned = tmp_path / 'tuned'
