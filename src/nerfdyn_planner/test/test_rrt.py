@@ -494,17 +494,22 @@ def _glued_world(states, actions):
     return out
 
 
+def _run_until_nothing_is_sent(mpc: MPCController, s: ToyState, cycles: int = 200):
+    """Step the controller in the glued world until a cycle sends nothing: (that decision, the state)."""
+    for _ in range(cycles):
+        d = mpc.step(s)
+        if d.action is None:
+            break
+        s = _glued_world([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    return d, s
+
+
 def test_mpc_gives_up_after_max_failed_executions_as_the_paper_counts_them():
     """Each plan's execution fails (the disc is glued down): the third failure ends the task, for good,
     until a reset refills the budget. The first plan is no failure, so three failures take three plans."""
     mpc = MPCController(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(max_samples=3000, seed=0),
                         MPCConfig(candidates=1, replan_threshold=0.01, max_replans=50, max_failed_executions=3))
-    s = _state((-0.10, 0.0), (-0.04, 0.0))
-    for _ in range(200):
-        d = mpc.step(s)
-        if d.action is None:
-            break
-        s = _glued_world([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    d, s = _run_until_nothing_is_sent(mpc, _state((-0.10, 0.0), (-0.04, 0.0)))
     assert d.status == 'no_plan' and d.info['budget_spent'] == 'failed_executions'
     assert 'failed to execute 3 times' in d.info['reason']
     assert (mpc.failed_executions, mpc.replans) == (3, 3)
@@ -516,12 +521,7 @@ def test_mpc_gives_up_after_max_failed_executions_as_the_paper_counts_them():
 def test_the_replan_budget_is_counted_by_the_controller():
     mpc = MPCController(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(max_samples=3000, seed=0),
                         MPCConfig(candidates=1, replan_threshold=0.01, max_replans=2))
-    s = _state((-0.10, 0.0), (-0.04, 0.0))
-    for _ in range(200):
-        d = mpc.step(s)
-        if d.action is None:
-            break
-        s = _glued_world([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    d, _ = _run_until_nothing_is_sent(mpc, _state((-0.10, 0.0), (-0.04, 0.0)))
     assert d.info['budget_spent'] == 'plans' and mpc.replans == 2 and mpc.failed_executions == 2
 
 
