@@ -170,6 +170,16 @@ def test_example_task_file():
     assert set(task.object_names) <= objects
 
 
+@pytest.mark.parametrize('path', sorted((PACKAGE / 'config' / 'tasks').glob('*.yaml')), ids=lambda p: p.stem)
+def test_every_packaged_task_is_solvable_by_straight_pushes(path):
+    task = load_task(path)
+    assert task.name == path.stem
+    assert solvability_problems(task, min_goal_distance=0.06) == []
+    assert task.cost(task.initial_centers()) == len(task.goals), 'every box starts outside its region'
+    table = yaml.safe_load((importlib.resources.files('nerfdyn_perception') / 'data' / 'object_table.yaml').read_text())
+    assert set(task.object_names) <= {o['name'] for o in table['objects'] if o['role'] == 'object'}
+
+
 def test_setup_installs_the_task_files(monkeypatch):
     import setuptools
 
@@ -178,7 +188,8 @@ def test_setup_installs_the_task_files(monkeypatch):
     monkeypatch.chdir(PACKAGE)
     runpy.run_path(str(PACKAGE / 'setup.py'))
     data = dict(captured['data_files'])
-    assert 'config/tasks/two_box_sorting.yaml' in data['share/nerfdyn_planner/config/tasks']
+    installed = data['share/nerfdyn_planner/config/tasks']
+    assert {'config/tasks/two_box_sorting.yaml', 'config/tasks/four_box_sorting.yaml'} <= set(installed)
 
 
 @pytest.mark.parametrize('make', [
