@@ -295,6 +295,7 @@ class PlannerLoop:
         self._last_obs_mono = monotonic()
         self._starved = False
         self._needs_reset = False
+        self._new_attempt = False     # the next reset is ~/enable's: a new attempt, every budget refilled
         self._anchored = False
         self._stopped = False
         self.last_command: np.ndarray | None = None
@@ -365,7 +366,7 @@ class PlannerLoop:
             if self.enabled and not self.done:
                 return False, 'already enabled'
             self.enabled, self.done, self._starved = True, False, False
-            self._needs_reset = True
+            self._needs_reset = self._new_attempt = True
             self._interrupt()
             self._last_obs_mono = self._mono()
             self._set_state(WAITING, 'enabled: waiting for a fresh observation')
@@ -464,8 +465,10 @@ class PlannerLoop:
             return Job(obs, stamp_s, now_s, self.epoch, replanning)
 
     def _reset_session(self) -> None:
-        self.session.reset()
-        self._needs_reset = False
+        # a pause, a time jump, a failed cycle or a re-anchoring plans afresh within the same attempt: the
+        # task's budgets go on; only ~/enable starts a new attempt
+        self.session.reset(new_attempt=self._new_attempt)
+        self._needs_reset = self._new_attempt = False
         self._anchored = False
         self._unverified = None
 

@@ -113,13 +113,14 @@ class PlanningSession:
         """The measured pusher position (x, y, z) m (robot proprioception); anchors the first command."""
         return self.envelope.set_reference(position)
 
-    def reset(self) -> None:
-        """Start over (new task, after a pause): the next cycle plans from its observation, every budget
-        refilled."""
-        self.controller.reset(budget=True)
+    def reset(self, new_attempt: bool = True) -> None:
+        """Start over: the next cycle plans from its observation. ``new_attempt`` (a new task, or the
+        operator's restart) also refills every budget; a re-anchoring within the same attempt does not."""
+        self.controller.reset(budget=new_attempt)
         self.envelope.reset()
         self._pusher_template = None
-        self.pushes, self._started = 0, None
+        if new_attempt:
+            self.pushes, self._started = 0, None
 
     @property
     def task_seconds(self) -> float:

@@ -139,10 +139,11 @@ class FakeSession:
 
     def __init__(self):
         self.controller, self.envelope = FakeController(), FakeEnvelope()
-        self.resets, self.anchors = 0, []
+        self.resets, self.new_attempts, self.anchors = 0, 0, []
 
-    def reset(self):
+    def reset(self, new_attempt: bool = True):
         self.resets += 1
+        self.new_attempts += int(new_attempt)
         self.controller.plan, self.controller.index = None, 0
 
     def set_pusher_position(self, xyz):
@@ -248,6 +249,7 @@ def test_disable_discards_the_cycle_in_flight_and_enable_plans_afresh():
     assert t.loop.set_enabled(True) == (False, 'already enabled')
     job = t.job()
     assert job is not None and t.session.resets == 1 and len(t.session.anchors) == 2 and not t.model.aborted
+    assert t.session.new_attempts == 1, '~/enable starts a new attempt: every budget refilled'
     assert t.finish(job, _command_result()) and len(t.commands) == 1
 
 
@@ -281,6 +283,7 @@ def test_silent_inputs_pause_naming_the_camera_and_their_return_resumes_afresh()
     # observations are back: fresh plan (reset + re-anchor) from the next one
     job = t.job()
     assert job is not None and t.session.resets == 1 and len(t.session.anchors) == 2 and job.replanning
+    assert t.session.new_attempts == 0, 'a pause is no new attempt: the budgets go on'
 
 
 def test_done_stops_the_cycles_until_enabled_again():
@@ -332,6 +335,7 @@ def test_a_pusher_that_did_not_reach_its_command_is_re_anchored():
     # the pose after settling is where the pusher was: the command was not executed
     job = t.job(pose=(0.0, -0.1, 0.045))
     assert job is not None and t.loop.counts['pusher_resyncs'] == 1 and t.session.resets == 1
+    assert t.session.new_attempts == 0                        # re-anchored within the same attempt
     np.testing.assert_allclose(t.session.anchors[-1], [0.0, -0.1, 0.045])
     assert 'cm from the last command' in t.warnings[-1]
     # within tolerance after the next command: confirmed once, no more resets

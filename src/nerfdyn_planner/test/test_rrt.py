@@ -550,3 +550,20 @@ def test_session_push_budget_scales_with_the_boxes_the_task_places(boxes):
     assert session.summary()['pushes'] == 2 * boxes
     session.reset()                                                    # a new attempt: budgets refilled
     assert session.pushes == 0 and session.budget.spent(session.pushes, session.task_seconds) is None
+
+
+def test_a_re_anchoring_keeps_the_budgets_and_a_new_attempt_refills_them():
+    from nerfdyn_planner.budget import BudgetConfig
+    from nerfdyn_planner.session import PlanningSession
+
+    session = PlanningSession(_ToySession(), _one_object_task(), NAMES, RRTConfig(max_samples=3000, seed=0),
+                              budget=BudgetConfig(max_pushes=1))
+    session.set_pusher_position([-0.12, 0.0, 0.045])
+    s = _state((-0.12, 0.0), (-0.04, 0.0))
+    assert session.cycle(_Obs(s), now_s=10.0, observation_stamp_s=10.0).command is not None
+    session.reset(new_attempt=False)
+    session.set_pusher_position([-0.12, 0.0, 0.045])
+    assert session.cycle(_Obs(s), now_s=11.0, observation_stamp_s=11.0).budget_spent == 'pushes'
+    session.reset()
+    session.set_pusher_position([-0.12, 0.0, 0.045])
+    assert session.cycle(_Obs(s), now_s=12.0, observation_stamp_s=12.0).command is not None
