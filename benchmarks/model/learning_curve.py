@@ -51,6 +51,14 @@ def schedule_args(name: str) -> list[str]:
     return SCHEDULES[name][1] if name in SCHEDULES else []
 
 
+def branch_point(name: str) -> tuple[str, float] | None:
+    """(the run a schedule lever branches from, at which CPU-minute), or None for a config lever."""
+    if name not in SCHEDULES:
+        return None
+    parent, argv = SCHEDULES[name]
+    return parent, float(argv[argv.index('--decay-from-cpu-minutes') + 1])
+
+
 def train(args: argparse.Namespace) -> int:
     from nerfdyn_model.train_autoencoder import main as train_main
 
@@ -130,7 +138,12 @@ def plot(results: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
     for ax, (group, metric, title) in zip(axes, keys, strict=True):
         for name, entry in sorted(results['runs'].items()):
-            pts = sorted((float(m), p[group][metric]) for m, p in entry['points'].items() if group in p)
+            points = dict(entry['points'])
+            branch = branch_point(name)
+            if branch is not None:        # the curve starts where it left its parent's run
+                parent = results['runs'].get(branch[0], {}).get('points', {})
+                points.update({m: p for m, p in parent.items() if float(m) == branch[1]})
+            pts = sorted((float(m), p[group][metric]) for m, p in points.items() if group in p)
             if pts:
                 ax.plot(*np.array(pts).T, marker='o', label=name)
         ax.set_xlabel('training CPU-minutes (1 thread)')
