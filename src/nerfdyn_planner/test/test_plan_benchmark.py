@@ -22,12 +22,13 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     for config in ('full', 'control_tree'):
         out = tmp_path / config
         argv = ['--objects', '1', '--tasks', '1', '--first-seed', '3', '--configs', config, '--max-samples', '48',
-                '--max-seconds', '2', '--max-pushes', '3', '--max-cycles', '4', '--max-replans', '2', '--steer', '0.5',
-                '--trace', '--quiet', '--out', str(out)]
+                '--max-seconds', '2', '--max-pushes', '10', '--pushes-per-box', '3', '--max-cycles', '4',
+                '--max-replans', '2', '--steer', '0.5', '--trace', '--quiet', '--out', str(out)]
         assert plan_benchmark.main(argv) == 0
         result = json.loads((out / 'plan_benchmark.json').read_text())
         task = result['tasks'][0]
         assert task['config'] == config and task['objects'] == 1 and task['seed'] == 3
+        assert task['budget'] == {'pushes': 3, 'plans': 2, 'seconds': None}    # 3 per box, 1 box
         assert 0 <= task['pushes'] <= 3 and task['end'] in ('done', 'push_budget', 'no_plan', 'timeout',
                                                               'object_left_workspace')
         summary = result['summary'][config]['1']
@@ -42,7 +43,8 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     assert plan_benchmark.main(['--merge', *runs, '--out', str(merged)]) == 0
     table = (merged / 'plan_benchmark.md').read_text()
     assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table
-    assert '--first-seed 3' in table and '--steer 0.5' in table
+    assert '--first-seed 3' in table and '--steer 0.5' in table and '--pushes-per-box 3' in table
+    assert 'at most 3 pushes per box, 2 plans' in table
 
 
 def test_planner_options_reach_their_configs():
@@ -52,7 +54,8 @@ def test_planner_options_reach_their_configs():
 
     args = plan_benchmark.build_parser().parse_args(
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
-         '--contact-tolerance', '0.01', '--no-shortcut'])
+         '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
+         '--task-seconds-per-box', '60'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
