@@ -12,7 +12,7 @@ from nerfdyn_model.config import AutoencoderConfig
 from nerfdyn_model.encoder import ObjectEncoder, ObjectState
 from nerfdyn_model.field import object_field
 from nerfdyn_model.geometry import pixel_rays
-from nerfdyn_model.renderer import RenderOutput, object_densities, render_rays
+from nerfdyn_model.renderer import RenderOutput, object_sigma, render_rays
 
 
 @dataclass
@@ -85,7 +85,7 @@ class CompositionalAutoencoder(nn.Module):
 
     def densities(self, state: ObjectState, points: Tensor) -> Tensor:
         """(m, P) σ_j at world points (P, 3)."""
-        return object_densities(self.nerf, self.cfg, state, points)[0]
+        return object_sigma(self.nerf, self.cfg, state, points)
 
     @torch.no_grad()
     def occupancy(self, state: ObjectState) -> Tensor:

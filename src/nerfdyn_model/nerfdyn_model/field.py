@@ -111,25 +111,78 @@ class VolumeField(nn.Module):
         self.density_scale = cfg.volume_density_scale
         self.density_shift = cfg.volume_density_shift
         self.register_buffer('half_extent', torch.tensor(cfg.volume_extent) / 2, persistent=False)
+        self._phase_key: tuple | None = None           # the last layer's phase weights, for inference
+        self._phase_weight: Tensor | None = None
 
-    def decode(self, z: Tensor) -> Tensor:
-        """(m, k) latents → (m, 4, D, H, W) raw volumes (channel 0: density, 1-3: color)."""
+    def decode(self, z: Tensor, density_only: bool = False) -> Tensor:
+        """(m, k) latents → (m, 4, D, H, W) raw volumes (channel 0: density, 1-3: color), or with
+        ``density_only`` (m, 1, D, H, W) (occupancy needs nothing else).
+
+        Without gradients (planning, rendering, evaluation) the last layer runs as the equivalent
+        ordinary convolution over its 8 output phases (``transposed_conv_by_phases``): the same values up
+        to float rounding, 3× faster on CPU for this layer, which costs the most of the decode there."""
         h = F.leaky_relu(self.project(z), 0.2).reshape(len(z), self.channels[0], *self.base)
-        return self.up(h)
+        *hidden, last = self.up
+        for layer in hidden:
+            h = layer(h)
+        channels = slice(0, 1) if density_only else slice(None)
+        if torch.is_grad_enabled():
+            return F.conv_transpose3d(h, last.weight[:, channels], last.bias[channels], stride=2, padding=1)
+        key = (channels.stop, last.weight.data_ptr(), last.weight._version, last.weight.dtype)
+        if self._phase_key != key:                     # new weights (trained, loaded, moved): convert again
+            self._phase_key, self._phase_weight = key, phase_weight(last.weight[:, channels])
+        return transposed_conv_by_phases(h, self._phase_weight, last.bias[channels])
+
+    def _read(self, volumes: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Raw trilinear reads (m, C, P) of volumes (m, C, D, H, W) at object-frame points x (m, P, 3), and
+        which points lie inside the grid (m, P)."""
+        g = x / self.half_extent                                                  # [-1, 1] inside
+        raw = F.grid_sample(volumes, g.unsqueeze(1).unsqueeze(1), mode='bilinear', padding_mode='border',
+                            align_corners=False).flatten(2)
+        return raw, (g.abs() <= 1).all(-1)
+
+    def _sigma(self, raw_density: Tensor, inside: Tensor) -> Tensor:
+        return self.density_scale * F.softplus(raw_density + self.density_shift) * inside
 
     def sample(self, volumes: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
         """Trilinear reads of raw volumes (m, 4, D, H, W) at object-frame points x (m, P, 3) →
         σ (m, P), c (m, P, 3)."""
-        g = x / self.half_extent                                                  # [-1, 1] inside
-        raw = F.grid_sample(volumes, g.unsqueeze(1).unsqueeze(1), mode='bilinear', padding_mode='border',
-                            align_corners=False).flatten(2)                       # (m, 4, P)
-        inside = (g.abs() <= 1).all(-1)
-        sigma = self.density_scale * F.softplus(raw[:, 0] + self.density_shift) * inside
-        return sigma, torch.sigmoid(raw[:, 1:].transpose(1, 2))
+        raw, inside = self._read(volumes, x)
+        return self._sigma(raw[:, 0], inside), torch.sigmoid(raw[:, 1:].transpose(1, 2))
 
     def forward(self, x: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
         """x (m, P, 3) object-frame points, z (m, k) → σ (m, P), c (m, P, 3)."""
         return self.sample(self.decode(z), x)
+
+    def density(self, x: Tensor, z: Tensor) -> Tensor:
+        """σ (m, P) alone at x (m, P, 3): what ``forward`` gives, without decoding or reading color."""
+        raw, inside = self._read(self.decode(z, density_only=True), x)
+        return self._sigma(raw[:, 0], inside)
+
+
+# ConvTranspose3d(kernel 4, stride 2, padding 1) writes input voxel i to outputs o = 2i - 1 + t (tap t).
+# Output pairs (2q - 1, 2q) read inputs q - 1 and q only: phase 0 (o = 2q - 1) through taps (2, 0), phase 1
+# (o = 2q) through taps (3, 1). So the layer is a 2-tap convolution per phase over the input padded by 1,
+# its outputs q = 0..n interleaved, and the first and last output cropped.
+_PHASE_TAPS = ((2, 0), (3, 1))
+
+
+def phase_weight(weight: Tensor) -> Tensor:
+    """ConvTranspose3d weights (C_in, C_out, 4, 4, 4) → Conv3d weights (8 · C_out, C_in, 2, 2, 2), the
+    output channels phase-major (phase z, y, x, then channel)."""
+    taps = torch.tensor(_PHASE_TAPS, device=weight.device)                      # (phase, d) → tap
+    w = weight[:, :, taps][:, :, :, :, taps][..., taps]           # (C_in, C_out, rz, dz, ry, dy, rx, dx)
+    return w.permute(2, 4, 6, 1, 0, 3, 5, 7).reshape(-1, weight.shape[0], 2, 2, 2).contiguous()
+
+
+def transposed_conv_by_phases(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """``conv_transpose3d(x, w, bias, stride=2, padding=1)`` for a kernel-4 ``w`` given as
+    ``phase_weight(w)``: x (n, C_in, D, H, W) → (n, C_out, 2D, 2H, 2W)."""
+    y = F.conv3d(x, weight, padding=1)                                         # (n, 8 C_out, D+1, H+1, W+1)
+    n, _, D, H, W = y.shape
+    c = weight.shape[0] // 8
+    y = y.reshape(n, 2, 2, 2, c, D, H, W).permute(0, 4, 5, 1, 6, 2, 7, 3).reshape(n, c, 2 * D, 2 * H, 2 * W)
+    return y[:, :, 1:-1, 1:-1, 1:-1] + bias.view(1, -1, 1, 1, 1)
 
 
 def object_field(cfg: AutoencoderConfig) -> nn.Module:

@@ -39,6 +39,30 @@ def sample_along_rays(near: Tensor, far: Tensor, n: int, jitter: bool) -> tuple[
     return t, step.expand(-1, n)
 
 
+def _field_points(cfg: AutoencoderConfig, state: ObjectState, points: Tensor) -> tuple[Tensor, Tensor]:
+    """World points (P, 3) as each object's field reads them (m, P, 3), and which lie in its hull box (m, P)."""
+    m, P = state.latents.shape[0], points.shape[0]
+    if cfg.hull_culling:
+        inside = ((points.unsqueeze(0) >= state.boxes[:, None, 0]) &
+                  (points.unsqueeze(0) <= state.boxes[:, None, 1])).all(-1)          # (m, P)
+    else:
+        inside = torch.ones(m, P, dtype=torch.bool, device=points.device)
+    local = points.unsqueeze(0) - state.centers.unsqueeze(1) if cfg.nerf_input == 'object_relative' \
+        else points.unsqueeze(0).expand(m, -1, -1)
+    return local, inside
+
+
+def object_sigma(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, points: Tensor) -> Tensor:
+    """σ_j alone (m, P) at world points (P, 3), as ``object_densities`` gives it; a field that can
+    compute density without color (the volume decoder's ``density``) does."""
+    if not hasattr(field, 'density'):
+        return object_densities(field, cfg, state, points)[0]
+    local, inside = _field_points(cfg, state, points)
+    with bf16_autocast(cfg.bf16, points.device):
+        sigma = field.density(local, state.latents)
+    return sigma.float() * inside
+
+
 def object_densities(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, points: Tensor,
                      dense: bool = False) -> tuple[Tensor, Tensor]:
     """σ_j and c_j of every object at every point.
@@ -50,13 +74,7 @@ def object_densities(field: nn.Module, cfg: AutoencoderConfig, state: ObjectStat
         sigma (m, P), color (m, P, 3) — zero outside an object's hull box when ``hull_culling``.
     """
     m, P = state.latents.shape[0], points.shape[0]
-    if cfg.hull_culling:
-        inside = ((points.unsqueeze(0) >= state.boxes[:, None, 0]) &
-                  (points.unsqueeze(0) <= state.boxes[:, None, 1])).all(-1)          # (m, P)
-    else:
-        inside = torch.ones(m, P, dtype=torch.bool, device=points.device)
-    local = points.unsqueeze(0) - state.centers.unsqueeze(1) if cfg.nerf_input == 'object_relative' \
-        else points.unsqueeze(0).expand(m, -1, -1)
+    local, inside = _field_points(cfg, state, points)
     autocast = bf16_autocast(cfg.bf16, points.device)
     # a volume is decoded once per object and read everywhere: culling would save nothing
     if dense or not cfg.hull_culling or cfg.decoder == 'volume':

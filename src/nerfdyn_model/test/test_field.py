@@ -184,3 +184,32 @@ def test_cpu_minutes_snapshots_and_resume_continue_the_curve(bag_root, tmp_path)
     cpu = [h['cpu_seconds'] for h in second['history']]
     assert cpu == sorted(cpu) and second['history'][:len(first['history'])] == first['history']
     assert (out / 'snapshot_0.015cpumin.pt').is_file()
+
+
+@pytest.mark.parametrize('c_in, c_out, shape', [(32, 4, (3, 4, 5)), (8, 1, (1, 2, 3)), (16, 8, (2, 2, 2))])
+def test_the_phase_convolution_equals_the_transposed_one(c_in, c_out, shape):
+    from nerfdyn_model.field import phase_weight, transposed_conv_by_phases
+
+    torch.manual_seed(c_in)
+    w, b, x = torch.randn(c_in, c_out, 4, 4, 4), torch.randn(c_out), torch.randn(2, c_in, *shape)
+    expected = torch.nn.functional.conv_transpose3d(x, w, b, stride=2, padding=1)
+    torch.testing.assert_close(transposed_conv_by_phases(x, phase_weight(w), b), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_the_inference_decode_equals_the_training_one_and_follows_new_weights(make_config):
+    """Without gradients the last layer runs by phases (and only the density channel for ``density``):
+    the same volumes; after a weight update the phase weights are made again."""
+    cfg = make_config(**VOLUME)
+    torch.manual_seed(0)
+    field = VolumeField(cfg)
+    z = torch.randn(3, cfg.latent_dim)
+    x = (torch.rand(3, 50, 3) - 0.5) * torch.tensor(cfg.volume_extent)
+    trained = field.decode(z).detach()                          # grad enabled: the plain layer
+    with torch.no_grad():
+        torch.testing.assert_close(field.decode(z), trained, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(field.decode(z, density_only=True), trained[:, :1], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(field.density(x, z), field(x, z)[0], rtol=1e-4, atol=1e-5)
+        field.up[-1].weight.mul_(2.0)                            # an optimizer step, a load, ...
+        again = field.decode(z)
+    torch.testing.assert_close(again, field.decode(z).detach(), rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(again, trained, atol=1e-3)
