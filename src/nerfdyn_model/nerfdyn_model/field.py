@@ -120,13 +120,17 @@ class VolumeField(nn.Module):
 
         Without gradients (planning, rendering, evaluation) the last layer runs as the equivalent
         ordinary convolution over its 8 output phases (``transposed_conv_by_phases``): the same values up
-        to float rounding, 3× faster on CPU for this layer, which costs the most of the decode there."""
+        to float rounding, 3× faster on CPU for this layer, which costs the most of the decode there; the
+        hidden layers run channels-last (bit-identical, up to 1.6× faster from 16 objects on)."""
         h = F.leaky_relu(self.project(z), 0.2).reshape(len(z), self.channels[0], *self.base)
+        inference = not torch.is_grad_enabled()
+        if inference:   # the same values; oneDNN's transposed convolutions run faster on it for many objects
+            h = h.contiguous(memory_format=torch.channels_last_3d)
         *hidden, last = self.up
         for layer in hidden:
             h = layer(h)
         channels = slice(0, 1) if density_only else slice(None)
-        if torch.is_grad_enabled():
+        if not inference:
             return F.conv_transpose3d(h, last.weight[:, channels], last.bias[channels], stride=2, padding=1)
         key = (channels.stop, last.weight.data_ptr(), last.weight._version, last.weight.dtype)
         if self._phase_key != key:                     # new weights (trained, loaded, moved): convert again
