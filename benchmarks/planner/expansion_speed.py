@@ -2,6 +2,10 @@
 """LS-RRT expansions per second on this CPU: the shipped `cpu` model, and the `paper` config's sizes
 (untrained weights — speed only), for 1 and 2 torch threads and batch sizes 1 and 16.
 
+``--models NAME=AUTOENCODER,DYNAMICS ...`` measures other checkpoints instead, ``--objects 2 4`` several
+box counts, ``--plain`` also each volume model without its fast inference path (phase convolution,
+channels-last), on the same scenes and seeds: the trees must be the same, only faster.
+
 One expansion = sample a target, pick the nearest node, predict the child with the world model
 (pusher T(q) from the warped feature volume, GNN with adjacency re-estimated at every message-passing
 step, occupancy of touched objects), goal cost. Scenes: the first frame of random 2-box tasks in the
@@ -49,7 +53,7 @@ def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: boo
     """Expansions/s of one plan per scene; ``replan``: of a second plan (another seed) from the same
     encoding, whose pusher memo the first plan filled (the closed loop gets this only while it keeps a
     template, e.g. through occluded views; a clean view brings a new template and an empty memo)."""
-    rates, trees = [], []
+    rates, trees, paths = [], [], []
     for i, (task, obs) in enumerate(scenes):
         root = wm.encode_observation(obs)
         # a run that solves its task stops early: the rate is per expansion either way
@@ -59,8 +63,9 @@ def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: boo
             res = LatentRRT(wm, task, names, cfg).plan(root)
         rates.append(res.expansions_per_second)
         trees.append(res.tree_size)
+        paths.append(np.round(res.com_path, 4).tolist())
     return {'expansions_per_second_median': float(np.median(rates)), 'runs': [float(r) for r in rates],
-            'tree_sizes': trees}
+            'tree_sizes': trees, 'com_paths': paths}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,8 +74,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--tasks', type=int, default=3)
     p.add_argument('--paper-samples', type=int, default=64)
     p.add_argument('--threads', type=int, nargs='+', default=[1, 2], help='torch thread counts to measure')
+    p.add_argument('--objects', type=int, nargs='+', default=[2], help='boxes per scene (default 2)')
+    p.add_argument('--models', nargs='+', metavar='NAME=AE,DYNAMICS',
+                   help='checkpoint pairs to measure (batch 16) instead of the default table')
+    p.add_argument('--plain', action='store_true', help='with --models: also each volume model on its plain path')
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
+    if args.models:
+        return compare_models(args)
     scenes, names = observations(args.tasks, 2)
     ae, _ = load_checkpoint(default_checkpoint())
     net, _ = load_dynamics(default_dynamics_checkpoint('full'))
@@ -95,6 +106,46 @@ def main(argv: list[str] | None = None) -> int:
            'machine': {'cpu_count': os.cpu_count()}, 'results': results,
            'note': 'paper config with untrained weights: its occupancy grids differ, so the GNN and decoding '
                    'workload differs from a trained paper model; speed indication only'}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=2))
+    print(f'wrote {args.out}')
+    return 0
+
+
+def compare_models(args) -> int:
+    """Batch-16 expansions/s of each --models pair (and its plain path with --plain) per box count and
+    thread count; with --plain, whether the fast path grew the same trees."""
+    models = {}
+    for item in args.models:
+        name, _, paths = item.partition('=')
+        ae_path, _, dyn_path = paths.partition(',')
+        if not (name and ae_path and dyn_path):
+            raise SystemExit(f'expansion_speed: --models wants NAME=AUTOENCODER,DYNAMICS, got {item!r}')
+        models[name] = (load_checkpoint(ae_path)[0].eval(), load_dynamics(dyn_path)[0].eval())
+    results, same_trees = {}, {}
+    for n in args.objects:
+        scenes, names = observations(args.tasks, n)
+        for threads in args.threads:
+            torch.set_num_threads(threads)
+            for name, (ae, net) in models.items():
+                paths = [('', True)] + ([('_plain', False)] if args.plain and hasattr(ae.nerf, 'fast_inference')
+                                        else [])
+                for suffix, fast in paths:
+                    if hasattr(ae.nerf, 'fast_inference'):
+                        ae.nerf.fast_inference = fast
+                    key = f'{name}{suffix}_{n}objects_threads{threads}_batch16'
+                    results[key] = measure(WorldModel(ae, net), scenes, names, args.samples, 16)
+                    print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
+                if len(paths) == 2:
+                    fast, plain = (results[f'{name}{s}_{n}objects_threads{threads}_batch16'] for s in ('', '_plain'))
+                    same_trees[f'{name}_{n}objects_threads{threads}'] = fast['tree_sizes'] == plain['tree_sizes'] \
+                        and fast['com_paths'] == plain['com_paths']
+                if hasattr(ae.nerf, 'fast_inference'):
+                    ae.nerf.fast_inference = True
+    out = {'samples_per_run': args.samples, 'tasks': args.tasks, 'objects': args.objects,
+           'models': {item.partition('=')[0]: item.partition('=')[2] for item in args.models},
+           'machine': {'cpu_count': os.cpu_count()}, 'results': results, 'same_trees_fast_vs_plain': same_trees,
+           'command': ' '.join(['expansion_speed.py', *sys.argv[1:]])}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
     print(f'wrote {args.out}')

@@ -111,6 +111,7 @@ class VolumeField(nn.Module):
         self.density_scale = cfg.volume_density_scale
         self.density_shift = cfg.volume_density_shift
         self.register_buffer('half_extent', torch.tensor(cfg.volume_extent) / 2, persistent=False)
+        self.fast_inference = True                      # False: the plain layers without gradients too
         self._phase_key: tuple | None = None           # the last layer's phase weights, for inference
         self._phase_weight: Tensor | None = None
 
@@ -123,7 +124,7 @@ class VolumeField(nn.Module):
         to float rounding, 3× faster on CPU for this layer, which costs the most of the decode there; the
         hidden layers run channels-last (bit-identical, up to 1.6× faster from 16 objects on)."""
         h = F.leaky_relu(self.project(z), 0.2).reshape(len(z), self.channels[0], *self.base)
-        inference = not torch.is_grad_enabled()
+        inference = self.fast_inference and not torch.is_grad_enabled()
         if inference:   # the same values; oneDNN's transposed convolutions run faster on it for many objects
             h = h.contiguous(memory_format=torch.channels_last_3d)
         *hidden, last = self.up

@@ -391,3 +391,26 @@ def test_footprint_radii_of_the_shipped_model_match_the_boxes(bag):
     assert 0.005 < radii[a] < 0.03
     assert all(radii[i] > radii[a] for i in range(len(radii)) if i != a)
     assert all(0.015 < r < 0.07 for r in radii)
+
+
+def test_the_volume_decoders_fast_inference_predicts_what_the_plain_path_does(frames, make_config):
+    """The planner's occupancy through the phase convolution and channels-last layers: the same rollout
+    (occupancy, centers) as the plain transposed convolutions, so LS-RRT grows the same tree."""
+    from nerfdyn_model.autoencoder import CompositionalAutoencoder
+
+    torch.manual_seed(0)
+    ae = CompositionalAutoencoder(make_config(decoder='volume', volume_channels=(8, 4), volume_grid=(8, 8, 8))).eval()
+    with torch.no_grad():
+        ae.nerf.density_shift = 1.0           # occupied voxels from the random init
+    actions = np.array([[0.02, 0.0], [0.0, 0.02], [-0.014, 0.014], [0.02, 0.0]], np.float32)
+    runs = []
+    for fast in (True, False):
+        ae.nerf.fast_inference = fast
+        torch.manual_seed(1)
+        net = PropagationNetwork(DynamicsConfig(latent_dim=ae.cfg.latent_dim, hidden=(32, 32), edge_dim=16))
+        wm = WorldModel(ae, net, kappa=0.3)
+        runs.append(wm.rollout(wm.encode_frame(frames[0]), actions))
+    assert runs[0][0].occupancy.any() and not runs[0][0].occupancy.all()
+    for a, b in zip(*runs, strict=True):
+        assert torch.equal(a.occupancy, b.occupancy)
+        assert torch.allclose(a.latents, b.latents, atol=1e-5) and torch.allclose(a.com, b.com, atol=1e-6)
