@@ -400,16 +400,22 @@ def test_the_volume_decoders_fast_inference_predicts_what_the_plain_path_does(fr
 
     torch.manual_seed(0)
     ae = CompositionalAutoencoder(make_config(decoder='volume', volume_channels=(8, 4), volume_grid=(8, 8, 8))).eval()
-    with torch.no_grad():
-        ae.nerf.density_shift = 1.0           # occupied voxels from the random init
+    plain = WorldModel(ae)
+    ae.nerf.fast_inference = False
+    s0 = plain.encode_frame(frames[0])
+    sigma = ae.densities(s0.objects(), plain.grid_points)
+    kappa = float(sigma[sigma > 0].median())          # a threshold that the decoded values decide
     actions = np.array([[0.02, 0.0], [0.0, 0.02], [-0.014, 0.014], [0.02, 0.0]], np.float32)
     runs = []
     for fast in (True, False):
         ae.nerf.fast_inference = fast
         torch.manual_seed(1)
         net = PropagationNetwork(DynamicsConfig(latent_dim=ae.cfg.latent_dim, hidden=(32, 32), edge_dim=16))
-        wm = WorldModel(ae, net, kappa=0.3)
+        wm = WorldModel(ae, net, kappa=kappa)
         runs.append(wm.rollout(wm.encode_frame(frames[0]), actions))
+        with torch.no_grad():
+            runs[-1].append(ae.densities(s0.objects(), plain.grid_points))
+    torch.testing.assert_close(runs[0].pop(), runs[1].pop(), rtol=1e-4, atol=1e-4)
     assert runs[0][0].occupancy.any() and not runs[0][0].occupancy.all()
     for a, b in zip(*runs, strict=True):
         assert torch.equal(a.occupancy, b.occupancy)
