@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
+from nerfdyn_planner.budget import FAILED_EXECUTIONS, PLANS
 from nerfdyn_planner.rrt import GoalCost, LatentRRT, PlanResult, RRTConfig
 from nerfdyn_planner.tasks import Task
 
@@ -140,10 +141,10 @@ class MPCController:
     def _budget_spent(self) -> tuple[str, str] | None:
         """(which budget, why in words) once no more plans may be made, else None."""
         if self.replans >= self.cfg.max_replans:
-            return 'plans', f'replan budget spent ({self.replans} plans)'
+            return PLANS, f'replan budget spent ({self.replans} plans)'
         limit = self.cfg.max_failed_executions
         if limit and self.failed_executions >= limit:
-            return 'failed_executions', f'the plan failed to execute {self.failed_executions} times'
+            return FAILED_EXECUTIONS, f'the plan failed to execute {self.failed_executions} times'
         return None
 
     def _track(self, state) -> np.ndarray:

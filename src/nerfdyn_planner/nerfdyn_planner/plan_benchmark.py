@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nerfdyn_planner import budget as B
+
 CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_tree': ('full', 'random')}
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
@@ -30,8 +32,8 @@ MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold'
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
 BUDGET_OPTIONS = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
 OFF_WHEN_ZERO = ('max_failed_executions', *BUDGET_OPTIONS[1:])
-BUDGET_ENDS = {'pushes': 'push_budget', 'plans': 'no_plan', 'seconds': 'time_budget',
-               'failed_executions': 'execution_failed'}
+BUDGET_ENDS = {B.PUSHES: 'push_budget', B.PLANS: 'no_plan', B.SECONDS: 'time_budget',
+               B.FAILED_EXECUTIONS: 'execution_failed'}
 # options whose flag is not their field's name (MPCConfig.pusher_weight is not RRTConfig.pusher_weight)
 FLAG_NAMES = {'pusher_weight': 'tracking-pusher-weight'}
 
