@@ -285,6 +285,7 @@ def test_planner_node_exits_with_a_clear_message_on_bad_parameters(ros_graph):
                            (['-p', 'workspace_min:=[0.0]'], 'workspace_min'),
                            (['-p', 'task_path:=/nonexistent/task.yaml'], '/nonexistent/task.yaml'),
                            (['-p', 'goal_margin:=0.01', '-p', 'hold_margin:=0.02'], 'hold_margin'),
+                           (['-p', 'box_order:=random'], 'box_order'),
                            (['-p', 'dynamics_path:=/nonexistent/dynamics.pt'], 'no such checkpoint')]:
         proc = subprocess.run([exe, '--ros-args', *args], env=ros_graph.env, capture_output=True, text=True,
                               timeout=60)

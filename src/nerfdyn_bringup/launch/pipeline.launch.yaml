@@ -10,6 +10,7 @@ launch:
   - arg: {name: calibration, default: '',
           description: "calibration YAML ('' = $ROS_HOME/nerfdyn/calibration.yaml, the file sim_node writes)"}
   - arg: {name: checkpoint, default: '', description: "model checkpoint.pt ('' = the one nerfdyn_model ships)"}
+  - arg: {name: dynamics, default: '', description: "dynamics checkpoint ('' = the full model nerfdyn_model ships; give both or neither)"}
   - arg: {name: task, default: '', description: "planning task YAML ('' = the planner's default task)"}
   - arg: {name: autostart, default: 'true', description: plan and send pusher commands as soon as the model is ready}
   - arg: {name: use_sim_time, default: 'false', description: use /clock instead of the wall clock}
@@ -63,6 +64,7 @@ launch:
         - {name: task_path, value: "'$(var task)'"}
         - {name: autostart, value: $(var autostart)}
         - {name: checkpoint_path, value: "'$(var checkpoint)'"}
+        - {name: dynamics_path, value: "'$(var dynamics)'"}
         - {name: calibration_path, value: "'$(var calibration)'"}
         - {name: use_sim_time, value: $(var use_sim_time)}
       remap: *camera_remaps

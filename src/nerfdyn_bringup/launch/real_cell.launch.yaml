@@ -12,6 +12,7 @@ launch:
   - arg: {name: cam2_ns, default: /camera3, description: topic prefix of the driver that is calibration camera cam2}
   - arg: {name: cam3_ns, default: /camera4, description: topic prefix of the driver that is calibration camera cam3}
   - arg: {name: checkpoint, default: '', description: "model checkpoint.pt ('' = the one nerfdyn_model ships)"}
+  - arg: {name: dynamics, default: '', description: "dynamics checkpoint ('' = the full model nerfdyn_model ships; give both or neither)"}
   - arg: {name: task, default: '', description: "planning task YAML ('' = the planner's default task)"}
   - arg: {name: autostart, default: 'false', description: plan and send pusher commands as soon as the model is ready}
   - arg: {name: use_sim_time, default: 'false', description: use /clock instead of the wall clock}
@@ -29,6 +30,7 @@ launch:
             - {name: params_file, value: $(var params_file)}
             - {name: calibration, value: $(var calibration)}
             - {name: checkpoint, value: $(var checkpoint)}
+            - {name: dynamics, value: $(var dynamics)}
             - {name: task, value: $(var task)}
             - {name: autostart, value: $(var autostart)}
             - {name: use_sim_time, value: $(var use_sim_time)}

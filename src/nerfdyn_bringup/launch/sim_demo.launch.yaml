@@ -7,6 +7,7 @@ launch:
   - arg: {name: task, default: $(find-pkg-share nerfdyn_planner)/config/tasks/two_box_sorting.yaml,
           description: planning task YAML; sim_node builds its initial scene and planner_node plans it}
   - arg: {name: checkpoint, default: '', description: "model checkpoint.pt ('' = the one nerfdyn_model ships)"}
+  - arg: {name: dynamics, default: '', description: "dynamics checkpoint ('' = the full model nerfdyn_model ships; give both or neither)"}
   - arg: {name: image_width, default: '64', description: camera image width in pixels (the model resizes to its own)}
   - arg: {name: image_height, default: '64', description: camera image height in pixels}
   - arg: {name: num_objects, default: '4', description: "boxes in a random scene (unused: the task's scene is built)"}
@@ -36,6 +37,7 @@ launch:
           arg:
             - {name: params_file, value: $(var params_file)}
             - {name: checkpoint, value: $(var checkpoint)}
+            - {name: dynamics, value: $(var dynamics)}
             - {name: task, value: $(var task)}
             - {name: autostart, value: $(var autostart)}
             - {name: use_sim_time, value: $(var use_sim_time)}

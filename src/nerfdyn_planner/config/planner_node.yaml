@@ -26,6 +26,7 @@ planner_node:
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
     hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed
+    box_order: together                    # or nearest_first: one box per plan, the placed ones held
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m: replan when an observed center is this far from the plan's
     max_replans: 20                        # plans per task before giving up (end_reason replan_budget_spent)

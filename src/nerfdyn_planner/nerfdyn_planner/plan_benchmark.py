@@ -21,13 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from nerfdyn_planner import budget as B
+from nerfdyn_planner.tasks import BOX_ORDERS
 
 CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_tree': ('full', 'random')}
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
                'shortcut')
-SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin')
+SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
 BUDGET_OPTIONS = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
@@ -242,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--hold-margin', type=float,
                    help="while another object is out, one the model has this far (m) inside its region counts as "
                         "placed (its region is shrunk by this, not goal_margin); default: PlanningSession's")
+    p.add_argument('--box-order', choices=BOX_ORDERS,
+                   help="which boxes a plan is for: 'together' (all at once, the paper's) or 'nearest_first' (one "
+                        "at a time, nearest its region first, the placed ones held); default: PlanningSession's")
     p.add_argument('--goal-margin', type=float,
                    help="plan for goal regions shrunk by this much (m) on each side; default: PlanningSession's")
     p.add_argument('--max-pushes', type=int, default=60, help='pusher commands per task (0: no limit)')

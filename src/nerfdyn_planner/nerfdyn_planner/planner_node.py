@@ -87,7 +87,7 @@ from nerfdyn_planner.planner_logic import (
 )
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.session import GOAL_MARGIN, HOLD_MARGIN, PlanningSession, check_margins
-from nerfdyn_planner.tasks import DEFAULT_TASK, TaskError, default_task_path, load_task
+from nerfdyn_planner.tasks import DEFAULT_TASK, TaskError, check_box_order, default_task_path, load_task
 
 RELIABLE_QOS = qos_profile(RELIABLE)
 MARKERS_QOS = qos_profile(RELIABLE, reliable_depth=1)   # only the newest matters
@@ -138,6 +138,9 @@ PARAMETERS: dict[str, tuple] = {
     'hold_margin': (HOLD_MARGIN, 'while another object is out, one the model already has this far (m) inside its '
                                  'region counts as placed (its region shrunk by this, not goal_margin); at most '
                                  'goal_margin', floats(0.0, 0.1)),
+    'box_order': ('together', "which boxes a plan is for: 'together' (all at once, the paper's LS-RRT) or "
+                              "'nearest_first' (one at a time, the one nearest its region first, the boxes already "
+                              'placed held where they are)', {}),
     'place_pusher': (True, 'put the pusher node where the robot has it (its last reached command or measured pose), '
                            'not where the images put it (they are off by up to 2 cm when boxes occlude it)', {}),
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
@@ -205,6 +208,10 @@ class PlannerNode(Node):
             check_margins(float(p['goal_margin']), float(p['hold_margin']))
         except ValueError as exc:
             raise StartupError(f'parameters goal_margin, hold_margin: {exc}') from None
+        try:
+            check_box_order(p['box_order'])
+        except ValueError as exc:
+            raise StartupError(f'parameter {exc}') from None
         self.calibration_path = Path(p['calibration_path'] or default_calibration_path())
         self.labels_topic = p['labels_topic']
         self.slop_ns = round(p['sync_slop_s'] * 1e9)
@@ -237,7 +244,8 @@ class PlannerNode(Node):
         s = self.settings
         self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
                                        goal_margin=float(p['goal_margin']), hold_margin=float(p['hold_margin']),
-                                       place_pusher=bool(p['place_pusher']), budget=s.budget)
+                                       place_pusher=bool(p['place_pusher']), budget=s.budget,
+                                       box_order=p['box_order'])
         self.get_logger().info(f'task budget: {self.session.budget.describe()} for {len(self.task.goals)} boxes')
         self.loop = PlannerLoop(self.session, s.loop, enabled=p['autostart'], now_s=self._now_s, model=self.model,
                                 warn=self.get_logger().warn,

@@ -22,7 +22,7 @@ from nerfdyn_planner.budget import BudgetConfig
 from nerfdyn_planner.mpc import Decision, MPCConfig, MPCController
 from nerfdyn_planner.rrt import RRTConfig
 from nerfdyn_planner.safety import STALE_OBSERVATION, EnvelopeConfig, SafetyEnvelope
-from nerfdyn_planner.tasks import GoalRegion, Task
+from nerfdyn_planner.tasks import GoalRegion, Task, check_box_order
 
 
 @dataclass
@@ -75,7 +75,8 @@ class PlanningSession:
     def __init__(self, model, task: Task, label_names: Sequence[str], rrt: RRTConfig | None = None,
                  mpc: MPCConfig | None = None, envelope: EnvelopeConfig | None = None, goal_margin: float = GOAL_MARGIN,
                  clock=None, place_pusher: bool = True, clean_pusher_tolerance: float = 0.004,
-                 hold_margin: float = HOLD_MARGIN, budget: BudgetConfig | None = None):
+                 hold_margin: float = HOLD_MARGIN, budget: BudgetConfig | None = None,
+                 box_order: str = 'together'):
         self.model = model
         self.task = task
         # the robot knows where its pusher is (the envelope's reference: the last command it reached, or
@@ -98,6 +99,13 @@ class PlanningSession:
         check_margins(goal_margin, hold_margin)
         self.planning_task = shrink_goals(task, goal_margin)
         self._held_goals = shrink_goals(task, hold_margin).goals if hold_margin < goal_margin else None
+        # box_order='nearest_first': each plan is for one box (the focus: of those not placed, the one the
+        # model has nearest its region, kept until it is placed) plus the boxes already inside their held
+        # regions, which must stay there; the others are free. A tree for one box is a 1-box search, where
+        # one for all of them grows with the product of their pushes
+        check_box_order(box_order)
+        self.box_order = box_order
+        self.focus: str | None = None
         self.label_names = tuple(label_names)
         mpc = mpc or MPCConfig()
         self.budget = (budget or BudgetConfig()).for_task(len(task.goals), mpc.max_replans)
@@ -119,6 +127,7 @@ class PlanningSession:
         self.controller.reset(budget=new_attempt)
         self.envelope.reset()
         self._pusher_template = None
+        self.focus = None
         if new_attempt:
             self.pushes, self._started = 0, None
 
@@ -179,16 +188,46 @@ class PlanningSession:
     def _task_for(self, centers: dict) -> Task:
         """The task planned for, given the objects' centers (name → (3,)): each goal region shrunk by
         goal_margin, or by hold_margin for an object already that far inside while some other object is
-        not (once all are, the last pushes take every one goal_margin in, as without holding)."""
+        not (once all are, the last pushes take every one goal_margin in, as without holding). With
+        box_order='nearest_first' only the focus and the held objects are goals (see ``_focus_task``)."""
+        if self.box_order == 'nearest_first':
+            return self._focus_task(centers)
         if self._held_goals is None:
             return self.planning_task
-        held = {name for name, region in self._held_goals.items()
-                if name in centers and region.contains(centers[name][:2])}
+        held = self._held(centers)
         if not held or len(held) == len(self._held_goals):
             return self.planning_task
         goals = {name: self._held_goals[name] if name in held else region
                  for name, region in self.planning_task.goals.items()}
         return Task(goals, None, self.task.workspace, self.task.name)
+
+    def _held(self, centers: dict) -> set[str]:
+        """The goal objects the model has inside their held regions (planning regions without holding)."""
+        regions = self._held_goals or self.planning_task.goals
+        return {name for name, region in regions.items() if name in centers and region.contains(centers[name][:2])}
+
+    def _focus_task(self, centers: dict) -> Task:
+        """The focus object in its planning region and every other held object in its held region.
+
+        The focus is kept until the model has it inside its planning region (or loses sight of it); then
+        the unplaced object nearest its region becomes the focus and the controller plans afresh (the
+        rest of the old plan was for the old focus). Once every object is placed the whole planning task
+        is returned, so the controller's 'done' means the task's done."""
+        goals = self.planning_task.goals
+        out = {name: region.distance(centers[name][:2]) for name, region in goals.items()
+               if name in centers and not region.contains(centers[name][:2])}
+        if not out:
+            self.focus = None
+            return self.planning_task
+        if self.focus not in out:
+            if self.focus is not None:
+                self.controller.reset()           # a new focus: the old plan's rest moves the old one
+            self.focus = min(out, key=out.get)
+        held = self._held(centers) - {self.focus}
+        regions = self._held_goals or goals
+        focused = {name: goals[name] if name == self.focus else regions[name]
+                   for name in goals if name == self.focus or name in held}
+        return Task(focused, None, self.task.workspace, self.task.name)
 
     def _placed(self, state, ref: np.ndarray):
         """(state with the pusher at ref's xy, the encoded pusher's xy error in m)."""
@@ -205,6 +244,6 @@ class PlanningSession:
     def summary(self) -> dict:
         c = self.controller
         return {'cycles': self.cycles, 'statuses': dict(self.statuses), 'replans': c.replans,
-                'failed_executions': c.failed_executions, 'pushes': self.pushes,
+                'failed_executions': c.failed_executions, 'pushes': self.pushes, 'box_order': self.box_order,
                 'budget': {'pushes': self.budget.pushes, 'plans': self.budget.plans, 'seconds': self.budget.seconds},
                 'planning_seconds': c.planning_seconds, 'envelope': self.envelope.summary(), 'plans': c.plans}

@@ -31,7 +31,16 @@ if TYPE_CHECKING:   # the simulator imports pybullet: only for type hints here
     from nerfdyn_sim.cell import CellConfig, Scene
 
 DEFAULT_WORKSPACE: tuple[tuple[float, float], tuple[float, float]] = WORKSPACE_XY
+# which goals a plan is made for (PlanningSession): all at once (the paper), or one box at a time, the
+# one nearest its region first, while the boxes already placed are held where they are
+BOX_ORDERS = ('together', 'nearest_first')
 PUSH_CLEARANCE = 0.005    # gap between pusher and box when the pusher sits behind the box
+
+def check_box_order(box_order: str) -> None:
+    """ValueError unless ``box_order`` is one of ``BOX_ORDERS``."""
+    if box_order not in BOX_ORDERS:
+        raise ValueError(f'box_order must be one of {", ".join(BOX_ORDERS)}, got {box_order!r}')
+
 
 class SimulatorMissing(ImportError):
     """A tool that drives the simulator runs where nerfdyn_sim or pybullet is not installed."""

@@ -266,6 +266,37 @@ def test_session_holds_a_box_that_is_in_already_while_another_is_out():
         PlanningSession(_ToySession(), task, NAMES, hold_margin=0.03)
 
 
+def test_nearest_first_plans_one_box_at_a_time_and_holds_the_placed_ones():
+    """box_order='nearest_first': yellow is nearer its region than blue, so the first plan is for yellow
+    alone (blue is no goal and the plan leaves it); once yellow is in, blue is the focus, the controller
+    plans afresh (not counted as a failed execution) and yellow is held in its region; with both in the
+    task is done. An unknown order is refused."""
+    from nerfdyn_planner.session import PlanningSession
+
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05),
+                 'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)})
+    session = PlanningSession(_ToySession(), task, NAMES, RRTConfig(max_samples=3000, seed=0),
+                              box_order='nearest_first')
+    session.set_pusher_position([0.0, 0.1, 0.045])
+    start = _state((0.0, 0.1), (-0.08, 0.0), (-0.05, -0.05))          # blue 16 cm out, yellow 4 cm
+    first = session.cycle(_Obs(start), now_s=10.0, observation_stamp_s=10.0)
+    assert session.focus == 'yellow' and set(session.controller.task.goals) == {'yellow'}
+    assert first.status == 'replanned' and first.decision.plan.solved
+    path = first.decision.plan.com_path
+    assert np.linalg.norm(path[-1][2] - path[0][2]) > 0.02              # yellow pushed home
+    yellow_in = _state((-0.1, -0.02), (-0.08, 0.0), (-0.125, -0.125))
+    second = session.cycle(_Obs(yellow_in), now_s=11.0, observation_stamp_s=11.0)
+    assert session.focus == 'blue' and second.status == 'replanned'
+    assert set(session.controller.task.goals) == {'blue', 'yellow'}
+    assert session.controller.task.goals['yellow'] == session._held_goals['yellow']
+    assert session.controller.failed_executions == 0 and session.controller.replans == 2
+    home = _state((0.0, 0.1), (0.125, 0.0), (-0.125, -0.125))
+    assert session.cycle(_Obs(home), now_s=12.0, observation_stamp_s=12.0).status == 'done'
+    assert session.focus is None and session.controller.task is session.planning_task
+    with pytest.raises(ValueError, match='box_order'):
+        PlanningSession(_ToySession(), task, NAMES, box_order='random')
+
+
 def test_steer_direction_goes_round_then_behind_then_pushes():
     rrt = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig(behind_distance=(0.04, 0.06)))
     target = np.array([[0.0, 0.0], [0.1, 0.0]])          # object 1 to (0.1, 0); the pusher's target unused
