@@ -186,6 +186,12 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
             if not is_shutdown_error(exc):
                 raise
             # an rclpy call raced the shutdown (say, the node was still starting): a stop as well
+        except RuntimeError:
+            # the stop signal's KeyboardInterrupt, raised while pybind11 was converting an rclpy call's
+            # arguments (the executor taking a message), comes out as that call's RuntimeError ("Unable to
+            # convert call argument"): a stop too, once a stop signal has arrived and the context is down
+            if not (stop.received and not get_default_context().ok()):
+                raise
         finally:
             stop.stopping = True   # from here on a signal changes nothing: the clean-up is bounded
             shut_down(node)

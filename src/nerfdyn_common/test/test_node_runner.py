@@ -52,8 +52,13 @@ class Toy(Node):
 
     def _busy(self):
         end = time.monotonic() + 0.02
-        while time.monotonic() < end:   # Python work in the callback: a signal lands in the middle of it
-            pass
+        try:
+            while time.monotonic() < end:   # Python work in the callback: a signal lands in the middle of it
+                pass
+        except KeyboardInterrupt:
+            if MODE == 'converted_interrupt':   # what pybind11 makes of it inside an rclpy call (take_message)
+                raise RuntimeError('Unable to convert call argument 0 to Python object') from None
+            raise
         self.pub.publish(String(data='timer'))
 
     def _work(self):
@@ -127,6 +132,19 @@ def test_a_signal_at_random_moments_is_a_clean_stop(toy, sig):
         node.signal(sig)
         code, out, err = node.finish()
         assert code == 0 and 'Traceback' not in err, (signal.Signals(sig).name, code, err)
+        assert 'destroyed' in out, out
+
+
+def test_a_signal_that_rclpy_turns_into_a_runtime_error_is_a_clean_stop(toy):
+    """SIGINT inside an rclpy call surfaces as the call's RuntimeError (seen at a demo's stop: mask_node
+    exit 1 with 'Unable to convert call argument' from take_message); after a stop signal that is a stop."""
+    for k in range(3):
+        node = Toy(toy, 'converted_interrupt', DOMAIN + 6 + k)
+        node.wait_for('ready')
+        time.sleep(0.1 * k)
+        node.signal(signal.SIGINT)
+        code, out, err = node.finish()
+        assert code == 0 and 'Traceback' not in err, (code, err)
         assert 'destroyed' in out, out
 
 
