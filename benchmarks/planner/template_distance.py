@@ -10,6 +10,9 @@ placed (a) with this view's own template and (b) with the template of the start 
 the pusher drove). Both predictions are compared with the box's true displacement in the simulator;
 the summary also has the median ratio of the predicted (own template) to the true displacement, which
 shows whether a dynamics model under-predicts sustained pushes (``--dynamics`` picks the checkpoint).
+It also has the pusher–box center distance during the pushes, in the model (own template) and on the
+table, after each push from the second on (the first closes the gap): where the model's pusher sits
+closer to the box than the real contact distance, the pusher sinks into the box in the model.
 Writes benchmarks/planner/results/template_distance.json.
 """
 
@@ -53,19 +56,26 @@ def measure(model, masker, seed: int) -> dict:
         box_node = next(i for i in range(len(state.labels)) if i != state.pusher)
         box_start = cell.object_poses()[0, :2].copy()
         actions = np.repeat((STEP * u)[None], PUSHES, axis=0)
-        predicted = {}
+        predicted, model_gap = {}, []
         for name, placed in (('own', own), ('far', far)):
             path = model.rollout(placed, actions)
             predicted[name] = (path[-1].com[box_node, :2] - path[0].com[box_node, :2]).numpy()
-        for a in actions:
+            if name == 'own':
+                model_gap = [float((s.com[s.pusher, :2] - s.com[box_node, :2]).norm()) for s in path[2:]]
+        true_gap = []
+        for k, a in enumerate(actions):
             t = cell.pusher_target
             cell.command_pusher([t[0] + a[0], t[1] + a[1], t[2]])
+            if k >= 1:
+                true_gap.append(float(np.linalg.norm(cell.pusher_pose()[:2] - cell.object_poses()[0, :2])))
         true = cell.object_poses()[0, :2] - box_start
     return {'seed': seed, 'template_distance_m': float(np.linalg.norm(here - p0[:2])),
             'true_displacement_m': float(np.linalg.norm(true)),
             **{f'{k}_template_error_m': float(np.linalg.norm(v - true)) for k, v in predicted.items()},
             **{f'{k}_template_displacement_m': float(np.linalg.norm(v)) for k, v in predicted.items()},
-            'pusher_latent_difference': float((own.latents[own.pusher] - far.latents[far.pusher]).norm())}
+            'pusher_latent_difference': float((own.latents[own.pusher] - far.latents[far.pusher]).norm()),
+            'model_contact_distance_m': float(np.median(model_gap)),
+            'true_contact_distance_m': float(np.median(true_gap))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--tasks', type=int, default=20, help='1-box tasks (seeds first-seed..)')
     p.add_argument('--first-seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=1)
+    p.add_argument('--autoencoder', help='autoencoder checkpoint (default: the shipped one)')
     p.add_argument('--dynamics', help='dynamics checkpoint (default: the shipped full model)')
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
@@ -80,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     from nerfdyn_model.world_model import WorldModel
     from nerfdyn_perception.masks import Masker, load_object_table
 
-    model = WorldModel.load(dynamics=args.dynamics)
+    model = WorldModel.load(args.autoencoder, args.dynamics)
     masker = Masker(load_object_table())
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.tasks):
@@ -93,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
     far = np.array([r['far_template_error_m'] for r in rows])
     ratio = np.array([r['own_template_displacement_m'] / r['true_displacement_m'] for r in rows
                       if r['true_displacement_m'] > 0.01])
-    summary = {'tasks': len(rows), 'dynamics': args.dynamics or 'shipped full',
+    summary = {'tasks': len(rows), 'autoencoder': args.autoencoder or 'shipped',
+               'dynamics': args.dynamics or 'shipped full',
                'own_template_error_mean_m': float(own.mean()),
                'own_displacement_ratio_median': float(np.median(ratio)) if len(ratio) else None,
                'far_template_error_mean_m': float(far.mean()), 'own_template_error_median_m': float(np.median(own)),
-               'far_template_error_median_m': float(np.median(far)), 'far_worse': int((far > own).sum())}
+               'far_template_error_median_m': float(np.median(far)), 'far_worse': int((far > own).sum()),
+               'model_contact_distance_median_m': float(np.median([r['model_contact_distance_m'] for r in rows])),
+               'true_contact_distance_median_m': float(np.median([r['true_contact_distance_m'] for r in rows]))}
     out = {'pushes': PUSHES, 'step_m': STEP, 'behind_m': BEHIND, 'summary': summary, 'rows': rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))

@@ -127,6 +127,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
     first = summary['plans'][0] if summary['plans'] else {}
     return {
         'config': config, 'objects': n, 'seed': seed, 'success': bool(task.solved(truth)),
+        'boxes_placed': sum(bool(g.contains(truth[name])) for name, g in task.goals.items() if name in truth),
         'model_says_done': status == 'done', 'end': status, 'reason': reason, 'pushes': pushes,
         'replans': summary['replans'], 'failed_executions': summary['failed_executions'],
         'budget': summary['budget'], 'planning_seconds': summary['planning_seconds'],
@@ -159,6 +160,9 @@ def aggregate(rows: list[dict]) -> dict:
     return {
         'tasks': len(rows),
         'success_rate': float(np.mean([r['success'] for r in rows])) if rows else None,
+        # boxes in their regions at the end, per task (rows from before it was recorded lack it)
+        'mean_boxes_placed': float(np.mean(placed)) if (placed := [r['boxes_placed'] for r in rows
+                                                                   if 'boxes_placed' in r]) else None,
         'first_plan_solved_rate': float(np.mean([r['first_plan_solved'] for r in rows])) if rows else None,
         'median_tree_size': med(solved_trees),
         'median_planning_seconds': med([r['planning_seconds'] for r in rows]),
@@ -170,14 +174,15 @@ def aggregate(rows: list[dict]) -> dict:
 
 
 def markdown(summary: dict, args: dict, commands: list[str]) -> str:
-    lines = ['| config | objects | tasks | success | median tree size (first plan solved) | '
-             'median planning s | expansions/s | median pushes |', '|---|---|---|---|---|---|---|---|']
+    lines = ['| config | objects | tasks | success | boxes placed | median tree size (first plan solved) | '
+             'median planning s | expansions/s | median pushes |', '|---|---|---|---|---|---|---|---|---|']
     for config, per in summary.items():
         for n, s in per.items():
             tree = f"{s['median_tree_size']:.0f} ({s['first_plan_solved_rate'] * 100:.0f} %)" \
                 if s['median_tree_size'] is not None else f"NS ({s['first_plan_solved_rate'] * 100:.0f} %)"
             eps = f"{s['expansions_per_second']:.0f}" if s['expansions_per_second'] else '-'
-            lines.append(f"| {config} | {n} | {s['tasks']} | {s['success_rate'] * 100:.0f} % | {tree} | "
+            placed = f"{s['mean_boxes_placed']:.2f} of {n}" if s.get('mean_boxes_placed') is not None else '-'
+            lines.append(f"| {config} | {n} | {s['tasks']} | {s['success_rate'] * 100:.0f} % | {placed} | {tree} | "
                          f"{s['median_planning_seconds']:.1f} | {eps} | {s['median_pushes']:.0f} |")
     lines.append('')
     lines.append(f"Budgets per plan: {args['max_samples']} samples or {args['max_seconds']:g} s; per task: "

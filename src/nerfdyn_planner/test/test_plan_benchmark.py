@@ -29,9 +29,11 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
         task = result['tasks'][0]
         assert task['config'] == config and task['objects'] == 1 and task['seed'] == 3
         assert task['budget'] == {'pushes': 3, 'plans': 2, 'seconds': None}    # 3 per box, 1 box
+        assert task['boxes_placed'] == int(task['success'])                  # one box: placed iff solved
         assert 0 <= task['pushes'] <= 3 and task['end'] in ('done', 'push_budget', 'no_plan', 'timeout',
                                                               'object_left_workspace')
         summary = result['summary'][config]['1']
+        assert summary['mean_boxes_placed'] == task['boxes_placed']
         for key in ('success_rate', 'median_tree_size', 'median_planning_seconds', 'expansions_per_second'):
             assert key in summary
         assert summary['expansions_per_second'] > 0
@@ -42,7 +44,7 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     merged = tmp_path / 'merged'
     assert plan_benchmark.main(['--merge', *runs, '--out', str(merged)]) == 0
     table = (merged / 'plan_benchmark.md').read_text()
-    assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table
+    assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table and ' of 1 |' in table
     assert '--first-seed 3' in table and '--steer 0.5' in table and '--pushes-per-box 3' in table
     assert 'at most 3 pushes per box, 2 plans' in table
 
@@ -55,11 +57,12 @@ def test_planner_options_reach_their_configs():
     args = plan_benchmark.build_parser().parse_args(
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
-         '--task-seconds-per-box', '60'])
+         '--task-seconds-per-box', '60', '--box-order', 'nearest_first'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
     assert (rrt.contact_tolerance, rrt.shortcut, rrt.pusher_weight) == (0.01, False, RRTConfig().pusher_weight)
+    assert plan_benchmark._given(args, *plan_benchmark.SESSION_OPTIONS) == {'box_order': 'nearest_first'}
     # the command line a merged table prints for a run parses back to the same options
     again = plan_benchmark.build_parser().parse_args(plan_benchmark._argv_of(vars(args)))
     assert vars(again) == vars(args)
