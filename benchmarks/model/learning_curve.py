@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Autoencoder learning curves at equal CPU time: one training run per lever, evaluated at fixed CPU-minutes.
 
-Every lever is the base config (``cpu`` with ``phi_input=object_centered``) with one or more fields
-changed; all runs use the same data, seed and thread count, and stop on the CPU time spent in training
-steps (``train_autoencoder --cpu-minutes``), so runs on a shared machine compare fairly. Snapshots at
+Every lever is the base config (``cpu_mlp``, the CPU sizes with the MLP decoder, and
+``phi_input=object_centered``) with one or more fields changed; all runs use the same data, seed and
+thread count, and stop on the CPU time spent in training steps (``train_autoencoder --cpu-minutes``), so
+runs on a shared machine compare fairly. Snapshots at
 each CPU-minute mark are scored on the test bags' t = 0 frames (``evaluate``'s metrics: masked PSNR,
 held-out-view PSNR, box and pusher center-of-mass error).
 
@@ -64,7 +65,7 @@ def train(args: argparse.Namespace) -> int:
 
     out = Path(args.runs) / args.lever
     sets = [f'{k}={json.dumps(v)}' for k, v in lever_overrides(args.lever).items()]
-    argv = ['--data', *args.data, '--out', str(out), '--config', 'cpu', '--set', *sets,
+    argv = ['--data', *args.data, '--out', str(out), '--config', 'cpu_mlp', '--set', *sets,
             '--cpu-minutes', str(args.cpu_minutes), '--snapshots', *map(str, args.snapshots),
             '--seed', str(args.seed), '--threads', str(args.threads), '--log-every', '50',
             '--checkpoint-every', '250', '--preview-every', '100000', '--quiet', *schedule_args(args.lever)]

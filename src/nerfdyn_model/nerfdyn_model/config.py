@@ -1,4 +1,5 @@
-"""Model configurations: the paper's sizes (``paper``) and a faster CPU default (``cpu``)."""
+"""Model configurations: the paper's sizes (``paper``), the CPU default (``cpu``: the volume decoder with
+the silhouette loss) and the CPU sizes with the paper's MLP decoder (``cpu_mlp``)."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ class AutoencoderConfig:
     dilated union mask (target: black, no object).
     """
 
-    name: str = 'cpu'
+    name: str = 'cpu_mlp'
     image_size: tuple[int, int] = (64, 64)            # (W, H) the model sees; inputs are resized
     workspace_min: tuple[float, float, float] = WORKSPACE_MIN     # the cell's workspace box X
     workspace_max: tuple[float, float, float] = WORKSPACE_MAX
@@ -124,8 +125,12 @@ PAPER = AutoencoderConfig(
     positional_frequencies=0, nerf_input='absolute', mask_channel=False, hull_culling=False, bf16=False,
     holdout_view_probability=0.0, target_views_per_step=1,
 )
-CPU = AutoencoderConfig()
-CONFIGS = {'paper': PAPER, 'cpu': CPU}
+CPU_MLP = AutoencoderConfig()
+# what learns best on two CPU cores at equal CPU time (benchmarks/model/learning_curve.py): Φ on a grid
+# around each object, the volume decoder, the per-object silhouette loss and rays off the objects
+CPU = replace(CPU_MLP, name='cpu', phi_input='object_centered', decoder='volume', silhouette_weight=0.1,
+              background_rays=0.1)
+CONFIGS = {'paper': PAPER, 'cpu': CPU, 'cpu_mlp': CPU_MLP}
 
 
 def named_config(name: str, **overrides) -> AutoencoderConfig:

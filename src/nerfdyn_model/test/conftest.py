@@ -19,8 +19,8 @@ TINY = dict(image_size=(32, 32), grid=(4, 8, 8), phi_channels=(4, 8, 8), phi_den
 
 
 def tiny_config(**overrides) -> AutoencoderConfig:
-    """The ``cpu`` config shrunk to test size (``overrides`` on top)."""
-    return named_config('cpu', **{**TINY, **overrides})
+    """The ``cpu_mlp`` config (the MLP decoder) shrunk to test size (``overrides`` on top; decoder='volume' etc.)."""
+    return named_config('cpu_mlp', **{**TINY, **overrides})
 
 
 @pytest.fixture(autouse=True)

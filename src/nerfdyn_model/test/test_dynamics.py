@@ -138,7 +138,7 @@ def _tiny_ae():
     from nerfdyn_model.config import named_config
 
     torch.manual_seed(0)
-    cfg = named_config('cpu', image_size=(32, 32), grid=(4, 8, 8), phi_channels=(4, 8, 8), phi_dense=(32,),
+    cfg = named_config('cpu_mlp', image_size=(32, 32), grid=(4, 8, 8), phi_channels=(4, 8, 8), phi_dense=(32,),
                        nerf_hidden=(32, 32), encoder_hidden=(16,), feature_dim=8, latent_dim=8, coord_features=8,
                        nerf_lift=16, samples_per_ray=8, rays_per_step=64)
     return CompositionalAutoencoder(cfg).eval()

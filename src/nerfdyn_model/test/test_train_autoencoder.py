@@ -22,7 +22,7 @@ TINY_SET = ['image_size=[32,32]', 'grid=[4,8,8]', 'phi_channels=[4,8,8]', 'phi_d
 
 
 def _args(data: Path, out: Path, steps: int, *extra: str) -> list[str]:
-    return ['--data', str(data), '--out', str(out), '--steps', str(steps), '--log-every', '2',
+    return ['--data', str(data), '--out', str(out), '--config', 'cpu_mlp', '--steps', str(steps), '--log-every', '2',
             '--checkpoint-every', '3', '--preview-every', '1000', '--holdout-frames', '1', '--threads', '1',
             '--quiet', *extra, '--set', *TINY_SET]
 

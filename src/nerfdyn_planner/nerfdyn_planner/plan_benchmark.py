@@ -287,11 +287,13 @@ def summarize(rows: list[dict]) -> dict:
 
 def merge(paths: list[str], out: Path) -> int:
     """Combine the JSON of several runs (e.g. one per config, run in parallel) into one report."""
-    runs = [json.loads((Path(p) / 'plan_benchmark.json').read_text()) for p in paths]
-    rows = [t for r in runs for t in r['tasks']]
+    loaded = [json.loads((Path(p) / 'plan_benchmark.json').read_text()) for p in paths]
+    rows = [t for r in loaded for t in r['tasks']]
     keep = ('args', 'seconds', 'machine', 'dynamics')
-    result = {'merged_from': paths, 'runs': [{k: r[k] for k in keep} for r in runs],
-              'summary': summarize(rows), 'tasks': rows}
+    # a merged report merges again: its runs count one by one
+    runs = [run for r in loaded for run in (r['runs'] if 'runs' in r else [{k: r[k] for k in keep}])]
+    merged_from = [m for p, r in zip(paths, loaded, strict=True) for m in r.get('merged_from', [p])]
+    result = {'merged_from': merged_from, 'runs': runs, 'summary': summarize(rows), 'tasks': rows}
     out.mkdir(parents=True, exist_ok=True)
     (out / 'plan_benchmark.json').write_text(json.dumps(result, indent=2))
     commands = [' '.join(['plan_benchmark', *_argv_of(r['args'])]) for r in runs]

@@ -47,6 +47,10 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table and ' of 1 |' in table
     assert '--first-seed 3' in table and '--steer 0.5' in table and '--pushes-per-box 3' in table
     assert 'at most 3 pushes per box, 2 plans' in table
+    again = tmp_path / 'again'                      # a merged report merges on, run by run
+    assert plan_benchmark.main(['--merge', str(merged), runs[0], '--out', str(again)]) == 0
+    result = json.loads((again / 'plan_benchmark.json').read_text())
+    assert len(result['runs']) == 3 and len(result['tasks']) == 3 and result['merged_from'] == [*runs, runs[0]]
 
 
 def test_planner_options_reach_their_configs():
