@@ -101,16 +101,19 @@ class MPCController:
         return dt
 
     def deviation(self, state) -> float:
-        """Max distance (m) between the objects' centers and the plan's expected centers at this step.
+        """Max distance (m) between the goal objects' centers and the plan's expected centers at this step.
 
         The pusher is left out: where it goes is the controller's own choice (the tracking sequences
-        bend the plan's actions), and a pusher off the plan's path is steered back, not replanned for."""
+        bend the plan's actions), and a pusher off the plan's path is steered back, not replanned for.
+        So is an object the task has no goal for (with box_order='nearest_first', the boxes not yet
+        worked on): the plan does not care where it goes, and a nudged bystander is no reason to replan."""
         if self.plan is None or self.index >= len(self.plan.com_path):
             return float('inf')
         expected = self.plan.com_path[self.index]
         error = np.linalg.norm(state.com[:, :2].cpu().numpy() - expected, axis=1)
-        objects = np.arange(len(error)) != state.pusher
-        return float(error[objects].max()) if objects.any() else 0.0
+        names = [self.label_names[int(k) - 1] for k in state.labels.tolist()]
+        watched = np.array([i != state.pusher and name in self.task.goals for i, name in enumerate(names)])
+        return float(error[watched].max()) if watched.any() else 0.0
 
     def step(self, state) -> Decision:
         """One control cycle from the state encoded from the latest observation."""

@@ -192,6 +192,24 @@ def test_mpc_replans_from_the_rest_of_its_plan():
     assert d.status == 'replanned' and mpc.plans[-1]['seeded_steps'] > 0
 
 
+def test_only_goal_objects_off_the_plan_make_the_controller_replan():
+    """Blue is the task's only goal: yellow (no goal) nudged 5 cm off the plan is no reason to replan,
+    blue 2 cm off is."""
+    model = ToyPushModel()
+    mpc = MPCController(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=0),
+                        MPCConfig(candidates=1, replan_threshold=0.01))
+    s = _state((-0.10, 0.0), (-0.04, 0.0), (0.0, 0.12))
+    d = mpc.step(s)
+    assert d.status == 'replanned'
+    s = model.step_batch([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    s.com[2, 0] += 0.05                                        # the bystander moved
+    d = mpc.step(s)
+    assert d.status == 'executing' and mpc.replans == 1
+    s = model.step_batch([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+    s.com[1, 1] += 0.02                                        # the goal object slid sideways
+    assert mpc.step(s).status == 'replanned' and mpc.replans == 2
+
+
 class _ToySession:
     """ToyPushModel with an ``encode_observation`` that reads the state off a fake observation."""
 
