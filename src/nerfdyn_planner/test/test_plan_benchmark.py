@@ -37,8 +37,9 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
         for key in ('success_rate', 'median_tree_size', 'median_planning_seconds', 'expansions_per_second'):
             assert key in summary
         assert summary['expansions_per_second'] > 0
-        first = task['trace'][0]
-        assert first['status'] == 'replanned' and 'plan_com_path' in first
+        # a cycle that planned records its plan (a search of 48 nodes may find no action the first time)
+        planned = [c for c in task['trace'] if c['status'] == 'replanned']
+        assert planned and all('plan_com_path' in c for c in planned), task['trace']
         assert result['args']['steer'] == 0.5
         runs.append(str(out))
     merged = tmp_path / 'merged'
