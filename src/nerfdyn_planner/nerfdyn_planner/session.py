@@ -83,8 +83,9 @@ class PlanningSession:
         # the measured pose): the pusher node is put there (T(q)[z_a]) instead of where the images, with
         # boxes occluding it, put it; its latent comes from the last view whose encoding agreed with the
         # robot to within clean_pusher_tolerance (an unoccluded one). The newest clean view is taken: a
-        # template from far away predicts pushes worse (its volume warped by a large offset; measured on
-        # 20 pushes: 2.9 cm mean error against 2.0 cm), though keeping one would let its memo serve replans
+        # template from far away predicted pushes worse with the MLP models (its volume warped by a large
+        # offset; 20 pushes: 2.9 cm mean error against 2.0 cm; with the shipped object-centred Φ 1.9 against
+        # 2.1 cm), though keeping one would let its memo serve replans
         self.place_pusher = place_pusher and hasattr(model, 'place_pusher')
         self.clean_pusher_tolerance = clean_pusher_tolerance
         self._pusher_template = None
