@@ -111,9 +111,9 @@ class MPCController:
             return float('inf')
         expected = self.plan.com_path[self.index]
         error = np.linalg.norm(state.com[:, :2].cpu().numpy() - expected, axis=1)
-        names = [self.label_names[int(k) - 1] for k in state.labels.tolist()]
-        watched = np.array([i != state.pusher and name in self.task.goals for i, name in enumerate(names)])
-        return float(error[watched].max()) if watched.any() else 0.0
+        labels = tuple(int(k) for k in state.labels.tolist())
+        watched = [i for i in GoalCost(self.task, labels, self.label_names).index.values() if i != state.pusher]
+        return float(error[watched].max()) if watched else 0.0
 
     def step(self, state) -> Decision:
         """One control cycle from the state encoded from the latest observation."""

@@ -202,10 +202,15 @@ class PlanningSession:
                  for name, region in self.planning_task.goals.items()}
         return Task(goals, None, self.task.workspace, self.task.name)
 
+    @property
+    def _hold_regions(self) -> dict[str, GoalRegion]:
+        """Each goal's held region (its planning region when hold_margin = goal_margin: no holding)."""
+        return self._held_goals or self.planning_task.goals
+
     def _held(self, centers: dict) -> set[str]:
-        """The goal objects the model has inside their held regions (planning regions without holding)."""
-        regions = self._held_goals or self.planning_task.goals
-        return {name for name, region in regions.items() if name in centers and region.contains(centers[name][:2])}
+        """The goal objects the model has inside their held regions."""
+        return {name for name, region in self._hold_regions.items()
+                if name in centers and region.contains(centers[name][:2])}
 
     def _focus_task(self, centers: dict) -> Task:
         """The focus object in its planning region and every other held object in its held region.
@@ -225,8 +230,7 @@ class PlanningSession:
                 self.controller.reset()           # a new focus: the old plan's rest moves the old one
             self.focus = min(out, key=out.get)
         held = self._held(centers) - {self.focus}
-        regions = self._held_goals or goals
-        focused = {name: goals[name] if name == self.focus else regions[name]
+        focused = {name: goals[name] if name == self.focus else self._hold_regions[name]
                    for name in goals if name == self.focus or name in held}
         return Task(focused, None, self.task.workspace, self.task.name)
 
