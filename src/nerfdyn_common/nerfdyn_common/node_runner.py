@@ -189,8 +189,9 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
         except RuntimeError:
             # the stop signal's KeyboardInterrupt, raised while pybind11 was converting an rclpy call's
             # arguments (the executor taking a message), comes out as that call's RuntimeError ("Unable to
-            # convert call argument"): a stop too, once a stop signal has arrived and the context is down
-            if not (stop.received and not get_default_context().ok()):
+            # convert call argument"): a stop too, once a stop signal has arrived. The context is not asked:
+            # rclpy shuts it down from its own signal thread, which may not have run yet
+            if not stop.received:
                 raise
         finally:
             stop.stopping = True   # from here on a signal changes nothing: the clean-up is bounded
