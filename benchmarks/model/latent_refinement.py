@@ -17,7 +17,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +24,9 @@ import torch
 
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
 from nerfdyn_model.checkpoint import load_checkpoint
-from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask, training_sample
+from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask
 from nerfdyn_model.encoder import ObjectState
+from nerfdyn_model.refine import refine_latents
 from nerfdyn_model.train_autoencoder import frame_tensors
 from nerfdyn_perception.masks import Masker, load_object_table
 
@@ -47,28 +47,19 @@ def masked_psnr(model: CompositionalAutoencoder, state: ObjectState, frame: Scen
 
 
 def refine(model: CompositionalAutoencoder, frame: SceneFrame, steps: list[int], lr: float,
-           seed: int) -> dict[int, float]:
+           seed: int, photometric_only: bool) -> dict[int, float]:
     """Masked PSNR after each of ``steps`` Adam steps on the latents alone (0: the encoder's output)."""
     images, labels, proj, objs = frame_tensors(frame, 'cpu')
     with torch.no_grad():
         state = model.encode(images, labels, proj, objs)
-    z = state.latents.clone().requires_grad_(True)
-    optimizer = torch.optim.Adam([z], lr=lr)
-    cfg = replace(model.cfg, holdout_view_probability=0.0, target_views_per_step=len(proj), background_rays=0.0)
-    rng = np.random.default_rng(seed)
-    out, done = {}, 0
-    for target in sorted(steps):
-        while done < target:
-            sample = training_sample(frame, cfg, rng)
-            current = ObjectState(z, state.centers, state.boxes, state.labels)
-            rgb = model.render_view_pixels(current, sample.projections, sample.ray_views, sample.pixels,
-                                           jitter=True).rgb
-            loss = ((rgb - sample.target_rgb) ** 2).mean()
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            done += 1
-        out[target] = masked_psnr(model, ObjectState(z.detach(), state.centers, state.boxes, state.labels), frame)
+    wanted = set(steps)
+    out = {0: masked_psnr(model, state, frame)} if 0 in wanted else {}
+
+    def record(step: int, current: ObjectState) -> None:
+        if step in wanted:
+            out[step] = masked_psnr(model, current, frame)
+    refine_latents(model, frame, state, max(steps), learning_rate=lr, seed=seed,
+                   photometric_only=photometric_only, on_step=record)
     return out
 
 
@@ -79,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--frames', type=int, default=20)
     p.add_argument('--steps', type=int, nargs='+', default=[0, 50, 200])
     p.add_argument('--lr', type=float, default=1e-2, help='Adam step size on the latents')
+    p.add_argument('--photometric-only', action='store_true',
+                   help='the color loss alone (default: the loss the model was trained with)')
     p.add_argument('--threads', type=int, default=1)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--out', default=str(RESULTS))
@@ -95,9 +88,12 @@ def main(argv: list[str] | None = None) -> int:
             p_.requires_grad_(False)
         frames = [scene_frames(b, model.cfg, masker)[0] for b in find_bags(args.data)][:args.frames]
         t0 = time.monotonic()
-        per_frame = [refine(model, f, args.steps, args.lr, args.seed + i) for i, f in enumerate(frames)]
+        per_frame = [refine(model, f, args.steps, args.lr, args.seed + i, args.photometric_only)
+                     for i, f in enumerate(frames)]
         summary = {str(s): float(np.mean([r[s] for r in per_frame])) for s in args.steps}
-        results[str(ckpt)] = {'frames': len(frames), 'lr': args.lr, 'mean_masked_psnr': summary,
+        loss = 'photometric' if args.photometric_only else 'training'
+        results[f'{ckpt} ({loss} loss)'] = {'frames': len(frames), 'lr': args.lr, 'loss': loss,
+                              'mean_masked_psnr': summary,
                               'per_frame': [{str(s): r[s] for s in args.steps} for r in per_frame],
                               'seconds': time.monotonic() - t0}
         print(f'latent_refinement: {ckpt}: ' + ', '.join(f'{s} steps {v:.2f} dB' for s, v in summary.items()),

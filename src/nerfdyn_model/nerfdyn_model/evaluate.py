@@ -19,6 +19,7 @@ import os
 import sys
 import time
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -35,6 +36,7 @@ from nerfdyn_model.checkpoint import (
     load_dynamics,
 )
 from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask
+from nerfdyn_model.refine import refine_latents
 from nerfdyn_model.rollout_eval import VARIANTS as ROLLOUT_VARIANTS
 from nerfdyn_model.rollout_eval import plot_curves, prediction_strip, psnr_curve, rollout_episode, summarize_curves
 from nerfdyn_model.train_autoencoder import frame_tensors, preview
@@ -47,23 +49,31 @@ def _strip(images: list[np.ndarray]) -> np.ndarray:
 
 
 @torch.no_grad()
-def evaluate_frame(model: CompositionalAutoencoder, frame: SceneFrame, device, label_names: tuple[str, ...]) -> dict:
+def evaluate_frame(model: CompositionalAutoencoder, frame: SceneFrame, device, label_names: tuple[str, ...],
+                   refine_steps: int = 0, refine_lr: float = 1e-2) -> dict:
     """Metrics of one frame, plus the images behind them (renders, targets, masks; one per view).
 
-    ``label_names``: the object table's names (label k is ``label_names[k - 1]``).
+    ``label_names``: the object table's names (label k is ``label_names[k - 1]``). ``refine_steps`` > 0:
+    every encoding is refined that many steps against the views the encoder saw (nerfdyn_model.refine),
+    so the held-out view is still one the latents never fitted.
     """
     images, labels, proj, objs = frame_tensors(frame, device)
     V = images.shape[0]
     H, W = frame.images.shape[1:3]
-    state = model.encode(images, labels, proj, objs)
+
+    def encode(views: list[int]):
+        state = model.encode(images[views], labels[views], proj[views], objs)
+        seen = replace(frame, images=frame.images[views], labels=frame.labels[views],
+                       projections=frame.projections[views])
+        return refine_latents(model, seen, state, refine_steps, learning_rate=refine_lr)
+    state = encode(list(range(V)))
     renders, held_renders, targets, masks = [], [], [], []
     for v in range(V):
         target, mask = target_and_mask(frame, v, model.cfg)
         targets.append(target)
         masks.append(mask)
         renders.append(model.render_image(state, proj[v], W, H).cpu().numpy())
-        others = [u for u in range(V) if u != v]
-        held = model.encode(images[others], labels[others], proj[others], objs)
+        held = encode([u for u in range(V) if u != v])
         held_renders.append(model.render_image(held, proj[v], W, H).cpu().numpy())
     mask_all = np.stack(masks)
     target_all = np.stack(targets)
@@ -107,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--checkpoint', help='autoencoder checkpoint (default: the shipped one)')
     p.add_argument('--dump', help='also save <frame>_render.png, <frame>_target.png, <frame>_mask.png here')
     p.add_argument('--frames-per-bag', type=int, default=1, help='frames from the start of each bag (default 1: t=0)')
+    p.add_argument('--refine-steps', type=int, default=0,
+                   help='test-time latent refinement steps for every encoding (default 0: the encoder alone)')
+    p.add_argument('--refine-lr', type=float, default=1e-2, help='Adam step size of the refinement')
     p.add_argument('--rollouts', action='store_true', help='also evaluate open-loop dynamics rollouts')
     p.add_argument('--rollouts-only', action='store_true', help='skip the t = 0 autoencoder metrics')
     p.add_argument('--dynamics-full', help='dynamics checkpoint of the full model (default: shipped)')
@@ -125,7 +138,10 @@ def _png(path: Path, rgb: np.ndarray) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.refine_steps < 0 or not args.refine_lr > 0:
+        parser.error('--refine-steps must be >= 0 and --refine-lr > 0')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     try:
@@ -175,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.rollouts_only:
             continue
         for frame in frames[:args.frames_per_bag]:
-            row = evaluate_frame(model, frame, args.device, masker.table.names)
+            row = evaluate_frame(model, frame, args.device, masker.table.names, args.refine_steps, args.refine_lr)
             if dump:
                 stem = f'{Path(bag).name}_{frame.source.rsplit(":", 1)[1]}'
                 _png(dump / f'{stem}_render.png', _strip(row['renders']))
@@ -192,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         'checkpoint_info': extra,
         'config': model.cfg.to_dict(),
         'bags': len(bags),
+        'refine_steps': args.refine_steps,
+        'refine_lr': args.refine_lr,
         'seconds': time.monotonic() - t0,
         'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads(), 'device': args.device},
         'by_num_objects': {str(n): summarize(rows, pusher) for n, rows in sorted(groups.items())},

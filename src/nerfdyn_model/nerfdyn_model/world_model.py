@@ -94,11 +94,22 @@ class SceneState:
 
 
 class WorldModel:
-    """Autoencoder + GNN behind one API. ``cache=False`` recomputes everything (for tests)."""
+    """Autoencoder + GNN behind one API. ``cache=False`` recomputes everything (for tests).
+
+    ``refine_steps`` > 0: every encoding's object latents (the pusher's aside: its moves are Φ of its
+    stored volume) get that many steps of test-time refinement against the observed views
+    (:mod:`nerfdyn_model.refine`, Adam at ``refine_learning_rate``).
+    """
 
     def __init__(self, autoencoder: CompositionalAutoencoder, dynamics: PropagationNetwork | None = None,
                  device: str = 'cpu', cache: bool = True, offset_quantum: float = 1e-3,
-                 latent_quantum: float | None = None, kappa: float | None = None, bf16: bool = False):
+                 latent_quantum: float | None = None, kappa: float | None = None, bf16: bool = False,
+                 refine_steps: int = 0, refine_learning_rate: float = 1e-2):
+        if refine_steps < 0 or not refine_learning_rate > 0:
+            raise ValueError(f'refine_steps must be >= 0 and refine_learning_rate > 0, got {refine_steps}, '
+                             f'{refine_learning_rate}')
+        self.refine_steps = int(refine_steps)
+        self.refine_learning_rate = float(refine_learning_rate)
         self.ae = autoencoder.to(device).eval()
         self.dyn = dynamics.to(device).eval() if dynamics is not None else None
         self.device = device
@@ -116,11 +127,11 @@ class WorldModel:
 
     @staticmethod
     def load(autoencoder: str | Path | None = None, dynamics: str | Path | None = None, variant: str = 'full',
-             device: str = 'cpu', **dynamics_overrides) -> WorldModel:
+             device: str = 'cpu', refine_steps: int = 0, **dynamics_overrides) -> WorldModel:
         """The shipped checkpoints by default; ``variant`` picks the shipped dynamics ('full' or 'dense')."""
         ae, _ = load_checkpoint(autoencoder or default_checkpoint(), bf16=False)   # fp32 on any CPU
         net, _ = load_dynamics(dynamics or default_dynamics_checkpoint(variant), **dynamics_overrides)
-        return WorldModel(ae, net, device=device)
+        return WorldModel(ae, net, device=device, refine_steps=refine_steps)
 
     # ----------------------------------------------------------------- encode
     @torch.no_grad()
@@ -132,6 +143,8 @@ class WorldModel:
         state, volumes = self.ae.encoder.encode_with_volumes(images.to(dev), labels.to(dev), projections.to(dev), objs)
         pusher = int((objs == pusher_label).nonzero()[0]) if pusher_label is not None and \
             bool((objs == pusher_label).any()) else -1
+        if self.refine_steps:
+            state = self._refined(state, images, labels, projections, pusher)
         pm = None
         if pusher >= 0:
             pm = PusherModel(volumes[pusher:pusher + 1], state.latents[pusher], state.centers[pusher],
@@ -162,6 +175,21 @@ class WorldModel:
         table = load_object_table()
         return self.encode(images, labels, torch.from_numpy(frame.projections),
                            torch.tensor(frame.object_labels, dtype=torch.long), table.pusher_label)
+
+    def _refined(self, state: ObjectState, images: Tensor, labels: Tensor, projections: Tensor,
+                 pusher: int) -> ObjectState:
+        from nerfdyn_model.data import SceneFrame
+        from nerfdyn_model.refine import refine_latents
+
+        frame = SceneFrame(images=(images.permute(0, 2, 3, 1) * 255.0).round().to(torch.uint8).cpu().numpy(),
+                           labels=labels.cpu().numpy().astype(np.uint8), projections=projections.cpu().numpy(),
+                           object_labels=state.labels.tolist(), gt_centers=np.full((len(state.labels), 3), np.nan),
+                           source='observation', num_objects=len(state.labels) - (pusher >= 0))
+        free = torch.ones(len(state.labels), dtype=torch.bool)
+        if pusher >= 0:
+            free[pusher] = False
+        return refine_latents(self.ae, frame, state, self.refine_steps, learning_rate=self.refine_learning_rate,
+                              refine=free)
 
     # ----------------------------------------------------------------- decode
     @torch.no_grad()
