@@ -83,9 +83,10 @@ class CompositionalAutoencoder(nn.Module):
         out = [self.render_pixels(state, projection, pixels[i:i + chunk]).rgb for i in range(0, len(pixels), chunk)]
         return torch.cat(out).reshape(height, width, 3)
 
-    def densities(self, state: ObjectState, points: Tensor) -> Tensor:
-        """(m, P) σ_j at world points (P, 3)."""
-        return object_sigma(self.nerf, self.cfg, state, points)
+    def densities(self, state: ObjectState, points: Tensor, volumes: Tensor | None = None) -> Tensor:
+        """(m, P) σ_j at world points (P, 3) (``volumes``: the volume decoder's density volumes of the
+        latents, (m, 1, D, H, W), when already decoded)."""
+        return object_sigma(self.nerf, self.cfg, state, points, volumes)
 
     @torch.no_grad()
     def occupancy(self, state: ObjectState) -> Tensor:

@@ -159,9 +159,10 @@ class VolumeField(nn.Module):
         """x (m, P, 3) object-frame points, z (m, k) → σ (m, P), c (m, P, 3)."""
         return self.sample(self.decode(z), x)
 
-    def density(self, x: Tensor, z: Tensor) -> Tensor:
-        """σ (m, P) alone at x (m, P, 3): what ``forward`` gives, without decoding or reading color."""
-        raw, inside = self._read(self.decode(z, density_only=True), x)
+    def density(self, x: Tensor, z: Tensor, volumes: Tensor | None = None) -> Tensor:
+        """σ (m, P) alone at x (m, P, 3): what ``forward`` gives, without decoding or reading color.
+        ``volumes``: z's density volumes (m, 1, D, H, W) from ``decode(z, density_only=True)``, if at hand."""
+        raw, inside = self._read(self.decode(z, density_only=True) if volumes is None else volumes, x)
         return self._sigma(raw[:, 0], inside)
 
 

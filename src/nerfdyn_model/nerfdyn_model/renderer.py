@@ -52,14 +52,17 @@ def _field_points(cfg: AutoencoderConfig, state: ObjectState, points: Tensor) ->
     return local, inside
 
 
-def object_sigma(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, points: Tensor) -> Tensor:
+def object_sigma(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, points: Tensor,
+                 volumes: Tensor | None = None) -> Tensor:
     """σ_j alone (m, P) at world points (P, 3), as ``object_densities`` gives it; a field that can
-    compute density without color (the volume decoder's ``density``) does."""
+    compute density without color (the volume decoder's ``density``) does, from the objects' decoded
+    density ``volumes`` (m, 1, D, H, W) when given."""
     if not hasattr(field, 'density'):
         return object_densities(field, cfg, state, points)[0]
     local, inside = _field_points(cfg, state, points)
     with bf16_autocast(cfg.bf16, points.device):
-        sigma = field.density(local, state.latents)
+        sigma = field.density(local, state.latents) if volumes is None else field.density(local, state.latents,
+                                                                                          volumes)
     return sigma.float() * inside
 
 

@@ -51,8 +51,10 @@ class PusherModel:
     Attributes:
         volume: (1, C, D, H, W) Φ's input for the pusher; latent/center/box as encoded.
         memo: 'latent': latent-lattice offset (integers) → (k,) latent (bounded by the workspace's
-            lattice); 'occupancy': (fine offset, lattice offset) → (D, H, W) grid, the oldest entries
-            dropped beyond ``max_occupancy_memo`` (8 KB each on the cpu grid).
+            lattice; one entry with the object-centered Φ input); 'occupancy': (fine offset, lattice
+            offset) → (D, H, W) grid, the oldest entries dropped beyond ``max_occupancy_memo`` (8 KB each
+            on the cpu grid); 'density_volume': (1, 1, D', H', W') the volume decoder's density of that one
+            latent.
     """
 
     volume: Tensor
@@ -121,6 +123,10 @@ class WorldModel:
         self.cfg = autoencoder.cfg
         self.bf16 = bf16
         self.grid_points = self.ae.encoder.grid_points.reshape(-1, 3)
+        lattice = self.ae.encoder.grid_points                                   # (D, H, W, 3)
+        self._axes = (lattice[0, 0, :, 0], lattice[0, :, 0, 1], lattice[:, 0, 0, 2])   # x (W,), y (H,), z (D,)
+        # a volume decoder with hull culling reads each box's window of X_h only (same grid, ~10x fewer reads)
+        self._windowed = hasattr(self.ae.nerf, 'density') and self.cfg.hull_culling
         # κ: the dynamics model's (its adjacency was trained with it), else the autoencoder's
         self.kappa = kappa if kappa is not None else \
             dynamics.cfg.occupancy_threshold if dynamics is not None else self.cfg.density_threshold
@@ -193,14 +199,49 @@ class WorldModel:
 
     # ----------------------------------------------------------------- decode
     @torch.no_grad()
-    def decode_occupancy(self, latents: Tensor, centers: Tensor, boxes: Tensor) -> Tensor:
-        """(n, D, H, W) bool [σ(X_h, z) > κ] for n objects (the NeRF runs only inside their boxes)."""
+    def decode_occupancy(self, latents: Tensor, centers: Tensor, boxes: Tensor,
+                         volumes: Tensor | None = None) -> Tensor:
+        """(n, D, H, W) bool [σ(X_h, z) > κ] for n objects (the NeRF runs only inside their boxes);
+        ``volumes``: the latents' decoded density volumes (n, 1, D', H', W'), with a volume decoder."""
         if latents.shape[0] == 0:
             return torch.zeros(0, *self.cfg.grid, dtype=torch.bool, device=self.device)
+        if self._windowed:
+            return self._windowed_occupancy(latents, centers, boxes, volumes)
         st = ObjectState(latents, centers, boxes, torch.zeros(len(latents), dtype=torch.long))
         with self._autocast():
-            sigma = self.ae.densities(st, self.grid_points).float()
+            sigma = self.ae.densities(st, self.grid_points, volumes).float()
         return (sigma > self.kappa).reshape(-1, *self.cfg.grid)
+
+    def _windowed_occupancy(self, latents: Tensor, centers: Tensor, boxes: Tensor, volumes: Tensor | None) -> Tensor:
+        """``decode_occupancy`` reading the field only in the window of X_h that covers each hull box (a
+        tenth of the grid for a box): the same points, the same reads, the same grid; the rest is empty
+        because the density is 0 outside the box."""
+        n = len(latents)
+        D, H, W = self.cfg.grid
+        # per axis (x: W, y: H, z: D), which lattice coordinates lie in each box, as _field_points tests it
+        inside = [(ax >= boxes[:, None, 0, a]) & (ax <= boxes[:, None, 1, a]) for a, ax in enumerate(self._axes)]
+        size = [int(m.sum(1).max()) for m in inside]
+        occupancy = torch.zeros(n, D, H, W, dtype=torch.bool, device=self.device)
+        if min(size) == 0:
+            return occupancy
+        index = []
+        for m, k, length in zip(inside, size, (W, H, D), strict=True):
+            start = m.to(torch.uint8).argmax(1).clamp(max=length - k)          # the first coordinate inside
+            index.append(start[:, None] + torch.arange(k, device=self.device))  # (n, k)
+        ix, iy, iz = index
+        mx, my, mz = (m.gather(1, i) for m, i in zip(inside, index, strict=True))
+        xs, ys, zs = (ax[i] for ax, i in zip(self._axes, index, strict=True))
+        shape = (n, size[2], size[1], size[0])
+        points = torch.stack([xs[:, None, None, :].expand(shape), ys[:, None, :, None].expand(shape),
+                              zs[:, :, None, None].expand(shape)], dim=-1).reshape(n, -1, 3)
+        local = points - centers.unsqueeze(1) if self.cfg.nerf_input == 'object_relative' else points
+        window = mz[:, :, None, None] & my[:, None, :, None] & mx[:, None, None, :]
+        with self._autocast(), bf16_autocast(self.cfg.bf16, self.device):     # as object_sigma runs it
+            sigma = self.ae.nerf.density(local, latents, volumes).float()
+        hit = (sigma.reshape(shape) * window) > self.kappa
+        b = torch.arange(n, device=self.device)[:, None, None, None]
+        occupancy[b, iz[:, :, None, None], iy[:, None, :, None], ix[:, None, None, :]] = hit
+        return occupancy
 
     def _com(self, occupancy: Tensor, fallback: Tensor) -> Tensor:
         occ = occupancy.flatten(1).float()
@@ -240,15 +281,21 @@ class WorldModel:
         The pusher's center and box move by the offset (snapped to ``offset_quantum``); its latent is
         Φ of the stored volume warped by the offset snapped to ``latent_quantum`` — with the
         object-relative NeRF the latent only carries shape and appearance, so a 1 cm lattice loses
-        nothing visible and lets a tree reuse a few hundred latents. Both are memoised.
+        nothing visible and lets a tree reuse a few hundred latents. With the object-centered Φ input
+        the volume moves with the pusher, so every offset has the same latent (Φ runs once), and a
+        volume decoder decodes it once: each new offset only reads that density volume at X_h. All
+        of it is memoised.
 
         Returns latents (n, k), centers (n, 3), boxes (n, 2, 3), occupancy (n, D, H, W)."""
         fine = torch.round(offsets / self.quantum).long()
-        coarse = torch.round(offsets / self.latent_quantum).long()
+        # Φ reading the pusher's own grid (object-centered) sees the same volume wherever it moves: one latent
+        rigid = self.cfg.phi_input == 'object_centered'
+        coarse = torch.zeros_like(fine) if rigid else torch.round(offsets / self.latent_quantum).long()
         fine_keys = [tuple(k) for k in fine.tolist()]
         coarse_keys = [tuple(k) for k in coarse.tolist()]
-        z_memo = pm.memo.setdefault('latent', {}) if self.cache else {}
-        occ_memo = pm.memo.setdefault('occupancy', {}) if self.cache else {}
+        memo = pm.memo if self.cache else {}
+        z_memo = memo.setdefault('latent', {})
+        occ_memo = memo.setdefault('occupancy', {})
         todo = list(dict.fromkeys(k for k in coarse_keys if k not in z_memo))
         if todo:
             s = torch.tensor(todo, dtype=torch.float32, device=self.device) * self.latent_quantum
@@ -261,7 +308,13 @@ class WorldModel:
         todo = list({(fine_keys[i], coarse_keys[i]): i for i in todo}.values())
         fresh = {}
         if todo:
-            occ = self.decode_occupancy(z[todo], centers[todo], boxes[todo])
+            volumes = None
+            if rigid and hasattr(self.ae.nerf, 'decode'):   # a volume decoder: decode the one latent once
+                if 'density_volume' not in memo:
+                    with self._autocast():
+                        memo['density_volume'] = self.ae.nerf.decode(z[:1], density_only=True)
+                volumes = memo['density_volume'].expand(len(todo), -1, -1, -1, -1)
+            occ = self.decode_occupancy(z[todo], centers[todo], boxes[todo], volumes=volumes)
             fresh = {(fine_keys[i], coarse_keys[i]): occ[j] for j, i in enumerate(todo)}
         occ = torch.stack([occ_memo[key] if key in occ_memo else fresh[key]
                            for key in zip(fine_keys, coarse_keys, strict=True)])
@@ -384,7 +437,7 @@ class WorldModel:
         net = PropagationNetwork(replace(self.dyn.cfg, **overrides))
         net.load_state_dict(self.dyn.state_dict())
         return WorldModel(self.ae, net, self.device, self.cache, self.quantum, self.latent_quantum, self.kappa,
-                          self.bf16)
+                          self.bf16, self.refine_steps, self.refine_learning_rate)
 
     def _autocast(self):
         """bf16 autocast for the GNN and the occupancy decoding when ``bf16`` (slower on AVX2-only CPUs)."""

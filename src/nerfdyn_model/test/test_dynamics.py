@@ -420,3 +420,46 @@ def test_the_volume_decoders_fast_inference_predicts_what_the_plain_path_does(fr
     for a, b in zip(*runs, strict=True):
         assert torch.equal(a.occupancy, b.occupancy)
         assert torch.allclose(a.latents, b.latents, atol=1e-5) and torch.allclose(a.com, b.com, atol=1e-6)
+
+
+def test_an_object_centered_pusher_gets_one_latent_and_one_decoded_volume(frames, make_config):
+    """With Φ reading the pusher's own grid, every offset has the encoded latent, and its occupancy is the
+    one decoded density volume read at the moved grid: what decoding the latent at each offset gives."""
+    from nerfdyn_model.autoencoder import CompositionalAutoencoder
+
+    torch.manual_seed(0)
+    ae = CompositionalAutoencoder(make_config(decoder='volume', volume_channels=(8, 4), volume_grid=(8, 8, 8),
+                                              phi_input='object_centered')).eval()
+    s0 = WorldModel(ae).encode_frame(frames[0])
+    sigma = ae.densities(s0.objects(), ae.encoder.grid_points.reshape(-1, 3))
+    wm = WorldModel(ae, kappa=float(sigma[sigma > 0].median()))
+    s0 = wm.encode_frame(frames[0])
+    pm = s0.pusher_model
+    offsets = torch.tensor([[0.004 * i, -0.003 * i, 0.0] for i in range(12)])
+    z, centers, boxes, occ = wm.transformed_pusher(pm, offsets)
+    assert len(pm.memo['latent']) == 1 and pm.memo['density_volume'].shape[0] == 1
+    assert torch.allclose(z, ae.encoder.Phi(pm.volume).expand(len(offsets), -1), atol=1e-6)
+    assert torch.equal(occ, wm.decode_occupancy(z, centers, boxes))       # each latent decoded on its own
+    assert occ.any() and not torch.equal(occ[0], occ[-1])                 # the grid moved with the pusher
+
+
+def test_windowed_occupancy_equals_reading_the_whole_grid(frames, make_config):
+    """The volume decoder's occupancy read in each hull box's window of X_h is the full grid's, bit for bit,
+    also for boxes that reach past the workspace or lie outside it."""
+    from nerfdyn_model.autoencoder import CompositionalAutoencoder
+
+    torch.manual_seed(0)
+    ae = CompositionalAutoencoder(make_config(decoder='volume', volume_channels=(8, 4), volume_grid=(8, 8, 8))).eval()
+    s0 = WorldModel(ae).encode_frame(frames[0])
+    sigma = ae.densities(s0.objects(), ae.encoder.grid_points.reshape(-1, 3))
+    wm = WorldModel(ae, kappa=float(sigma[sigma > 0].median()))
+    assert wm._windowed
+    shifts = torch.tensor([[0.0, 0.0, 0.0], [0.03, -0.02, 0.0], [0.4, 0.0, 0.0], [5.0, 5.0, 0.0]])
+    latents = s0.latents[:1].expand(len(shifts), -1) + 0.1 * torch.randn(len(shifts), s0.latents.shape[1])
+    centers = s0.centers[:1] + shifts
+    boxes = s0.boxes[:1] + shifts.unsqueeze(1)
+    windowed = wm.decode_occupancy(latents, centers, boxes)
+    wm._windowed = False
+    full = wm.decode_occupancy(latents, centers, boxes)
+    assert torch.equal(windowed, full)
+    assert full[:2].any() and not full[3].any()
