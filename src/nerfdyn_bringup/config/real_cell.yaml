@@ -76,5 +76,6 @@ planner_node:
     max_step: 0.0195                       # m: nerfdyn_common.cell.PLANNER_MAX_STEP (the cell's 2 cm less a margin)
     device: cpu                            # cpu | cuda | cuda:N
     num_threads: 0
+    bf16: "off"                            # off | on | auto (on where the CPU has AVX512-BF16 or AMX)
     diagnostics_period: 1.0
     warn_period: 5.0

@@ -44,6 +44,30 @@ def torch_device(name: str, num_threads: int = 0) -> str:
     return str(dev)
 
 
+BF16_SETTINGS = ('off', 'on', 'auto')
+
+
+def native_bf16(device: str = 'cpu', cpuinfo: str = '/proc/cpuinfo') -> bool:
+    """Whether ``device`` computes bf16 natively: a CUDA GPU that supports it, or a CPU with AVX512-BF16 or
+    AMX (elsewhere torch emulates bf16 on CPU, ~4x slower than fp32)."""
+    dev = torch.device(device)
+    if dev.type == 'cuda':
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    try:
+        text = Path(cpuinfo).read_text()
+    except OSError:
+        return False
+    flags = next((line.split(':', 1)[1].split() for line in text.splitlines() if line.startswith('flags')), [])
+    return 'avx512_bf16' in flags or 'amx_bf16' in flags
+
+
+def resolve_bf16(setting: str, device: str = 'cpu') -> bool:
+    """A ``bf16`` setting ('off', 'on', or 'auto': on where ``native_bf16``) → whether to plan in bf16."""
+    if setting not in BF16_SETTINGS:
+        raise ValueError(f"bf16 must be one of {', '.join(BF16_SETTINGS)}, got {setting!r}")
+    return setting == 'on' or (setting == 'auto' and native_bf16(device))
+
+
 @dataclass
 class PusherModel:
     """The pusher as observed at encoding time, and the memo of its transformed latents.
@@ -133,11 +157,12 @@ class WorldModel:
 
     @staticmethod
     def load(autoencoder: str | Path | None = None, dynamics: str | Path | None = None, variant: str = 'full',
-             device: str = 'cpu', refine_steps: int = 0, **dynamics_overrides) -> WorldModel:
-        """The shipped checkpoints by default; ``variant`` picks the shipped dynamics ('full' or 'dense')."""
+             device: str = 'cpu', refine_steps: int = 0, bf16: bool = False, **dynamics_overrides) -> WorldModel:
+        """The shipped checkpoints by default; ``variant`` picks the shipped dynamics ('full' or 'dense');
+        ``bf16``: the GNN and every occupancy decoding in bf16 (the encoder and refinement stay fp32)."""
         ae, _ = load_checkpoint(autoencoder or default_checkpoint(), bf16=False)   # fp32 on any CPU
         net, _ = load_dynamics(dynamics or default_dynamics_checkpoint(variant), **dynamics_overrides)
-        return WorldModel(ae, net, device=device, refine_steps=refine_steps)
+        return WorldModel(ae, net, device=device, refine_steps=refine_steps, bf16=bf16)
 
     # ----------------------------------------------------------------- encode
     @torch.no_grad()

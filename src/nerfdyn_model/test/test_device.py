@@ -86,3 +86,17 @@ def test_hull_boxes(meta_model):
 def test_sample_along_rays_without_jitter():
     t, delta = sample_along_rays(torch.zeros(5, device=META), torch.ones(5, device=META), 4, jitter=False)
     assert t.device == META and delta.shape == (5, 4)
+
+
+@pytest.mark.parametrize(('flags', 'native'), [('fpu avx2 avx512f avx512_bf16', True),
+                                               ('fpu avx2 amx_bf16 amx_tile', True), ('fpu avx2 avx512f', False)])
+def test_bf16_auto_follows_the_cpu_flags(tmp_path, flags, native):
+    from nerfdyn_model.world_model import native_bf16, resolve_bf16
+
+    info = tmp_path / 'cpuinfo'
+    info.write_text(f'processor\t: 0\nmodel name\t: test\nflags\t\t: {flags}\n\nprocessor\t: 1\nflags\t\t: {flags}\n')
+    assert native_bf16('cpu', str(info)) is native
+    assert not native_bf16('cpu', str(tmp_path / 'missing'))
+    assert resolve_bf16('on') and not resolve_bf16('off')
+    with pytest.raises(ValueError, match='bf16 must be one of'):
+        resolve_bf16('yes')

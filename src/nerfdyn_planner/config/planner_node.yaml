@@ -52,6 +52,7 @@ planner_node:
     max_step: 0.0195                       # cell.PLANNER_MAX_STEP: the cell's 0.02 less a margin; also the RRT step
     device: cpu                            # cpu | cuda | cuda:N
     num_threads: 0                         # torch CPU threads, 0 = torch default
+    bf16: "off"                            # off | on | auto (on where the CPU has AVX512-BF16 or AMX)
     time_jump_tolerance_s: 1.0   # s; stamps this much older than the newest (or /clock going back): start afresh
     diagnostics_period: 1.0
     warn_period: 5.0

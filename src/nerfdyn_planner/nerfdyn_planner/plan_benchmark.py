@@ -271,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--dynamics-full', help='full dynamics checkpoint (default: shipped)')
     p.add_argument('--dynamics-dense', help='dense-A dynamics checkpoint (default: shipped)')
     p.add_argument('--threads', type=int, default=1)
+    p.add_argument('--bf16', choices=('off', 'on', 'auto'), default='off',
+                   help="the GNN and the occupancy decoding in bf16 ('auto': where the CPU has AVX512-BF16 or AMX)")
     p.add_argument('--out', default=str(DEFAULT_OUT), help='folder for plan_benchmark.json / .md')
     p.add_argument('--trace', action='store_true', help='store every cycle (model vs true centers) in the JSON')
     p.add_argument('--merge', nargs='+', metavar='DIR', help='only merge the plan_benchmark.json of these runs')
@@ -332,11 +334,12 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     from nerfdyn_model.checkpoint import CheckpointError
-    from nerfdyn_model.world_model import WorldModel
+    from nerfdyn_model.world_model import WorldModel, resolve_bf16
 
     torch.set_num_threads(args.threads)
     try:
-        models = {v: WorldModel.load(args.autoencoder, getattr(args, f'dynamics_{v}'), variant=v)
+        bf16 = resolve_bf16(args.bf16)
+        models = {v: WorldModel.load(args.autoencoder, getattr(args, f'dynamics_{v}'), variant=v, bf16=bf16)
                   for v in {CONFIGS[c][0] for c in args.configs}}
     except CheckpointError as exc:
         print(f'plan_benchmark: {exc}', file=sys.stderr)

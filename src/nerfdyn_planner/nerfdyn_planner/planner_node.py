@@ -71,7 +71,7 @@ from nerfdyn_common.topics import (
     qos_profile,
 )
 from nerfdyn_model.checkpoint import CheckpointError, default_checkpoint, default_dynamics_checkpoint
-from nerfdyn_model.world_model import WorldModel, torch_device
+from nerfdyn_model.world_model import WorldModel, resolve_bf16, torch_device
 from nerfdyn_perception.image_codec import REASONS, ImageRejected
 from nerfdyn_perception.masks import LABEL_REASONS, TableError, load_object_table
 from nerfdyn_perception.observation_subscriber import ObservationSubscriber, SubscriberError
@@ -183,6 +183,9 @@ PARAMETERS: dict[str, tuple] = {
                                    'and the loop start afresh, counted as time_jumps', floats(0.001, 3600.0)),
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
     'num_threads': (0, 'torch CPU threads (0 = torch default)', ints(0, 256)),
+    'bf16': ('off', "the GNN and the occupancy decoding in bf16: 'off', 'on', or 'auto' (on where the device "
+                    'computes bf16 natively: AVX512-BF16 or AMX CPUs, CUDA); ~1.6x the expansions/s there, plans '
+                    'differ from fp32 by millimeters', {}),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports (and one at every state change)',
                            floats(0.05, 60.0)),
     'warn_period': (5.0, 'at most one warning per reason in this many seconds', floats(0.0, 3600.0)),
@@ -221,6 +224,8 @@ class PlannerNode(Node):
         self._warn = kit.Warnings(self, p['warn_period'])
         with kit.startup_errors(ValueError, prefix='parameter device: '):
             device = torch_device(p['device'], p['num_threads'])
+        with kit.startup_errors(ValueError, prefix='parameter '):
+            bf16 = resolve_bf16(p['bf16'], device)
         with kit.startup_errors(TableError):
             self.table = load_object_table(p['object_table_path'] or None)
         self.task_path = Path(p['task_path']) if p['task_path'] else default_task_path()
@@ -234,7 +239,8 @@ class PlannerNode(Node):
         try:
             self.checkpoint_path = Path(p['checkpoint_path']) if p['checkpoint_path'] else default_checkpoint()
             self.dynamics_path = Path(p['dynamics_path']) if p['dynamics_path'] else default_dynamics_checkpoint('full')
-            world_model = WorldModel.load(self.checkpoint_path, self.dynamics_path, variant='full', device=device)
+            world_model = WorldModel.load(self.checkpoint_path, self.dynamics_path, variant='full', device=device,
+                                          bf16=bf16)
         except CheckpointError as exc:
             raise StartupError(f'checkpoint: {exc}') from exc
         if world_model.dyn.cfg.latent_dim != world_model.cfg.latent_dim:
@@ -247,6 +253,7 @@ class PlannerNode(Node):
                                        place_pusher=bool(p['place_pusher']), budget=s.budget,
                                        box_order=p['box_order'])
         self.get_logger().info(f'task budget: {self.session.budget.describe()} for {len(self.task.goals)} boxes')
+        self.get_logger().info(f"model on {device}, {'bf16' if bf16 else 'fp32'} planning (bf16: {p['bf16']})")
         self.loop = PlannerLoop(self.session, s.loop, enabled=p['autostart'], now_s=self._now_s, model=self.model,
                                 warn=self.get_logger().warn,
                                 reason=f'waiting for the calibration file {self.calibration_path}')
