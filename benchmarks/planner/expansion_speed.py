@@ -4,7 +4,8 @@
 
 ``--models NAME=AUTOENCODER,DYNAMICS ...`` measures other checkpoints instead, ``--objects 2 4`` several
 box counts, ``--plain`` also each volume model without its fast inference path (phase convolution,
-channels-last), on the same scenes and seeds: the trees must be the same, only faster.
+channels-last), on the same scenes and seeds: the trees must be the same, only faster; ``--bf16`` also
+each model with its GNN and occupancy decoding in bf16 (fast only where the CPU has AVX512-BF16 or AMX).
 
 One expansion = sample a target, pick the nearest node, predict the child with the world model
 (pusher T(q) from the warped feature volume, GNN with adjacency re-estimated at every message-passing
@@ -27,7 +28,7 @@ from nerfdyn_model.autoencoder import CompositionalAutoencoder
 from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint, load_checkpoint, load_dynamics
 from nerfdyn_model.config import named_config
 from nerfdyn_model.dynamics import DynamicsConfig, PropagationNetwork
-from nerfdyn_model.world_model import WorldModel
+from nerfdyn_model.world_model import WorldModel, native_bf16
 from nerfdyn_perception.masks import Masker, load_object_table
 from nerfdyn_planner.plan_benchmark import observation_from_cell
 from nerfdyn_planner.rrt import LatentRRT, RRTConfig
@@ -78,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--models', nargs='+', metavar='NAME=AE,DYNAMICS',
                    help='checkpoint pairs to measure (batch 16) instead of the default table')
     p.add_argument('--plain', action='store_true', help='with --models: also each volume model on its plain path')
+    p.add_argument('--bf16', action='store_true',
+                   help='with --models: also each model with the GNN and occupancy decoding in bf16')
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
     if args.models:
@@ -142,9 +145,14 @@ def compare_models(args) -> int:
                         and fast['com_paths'] == plain['com_paths']
                 if hasattr(ae.nerf, 'fast_inference'):
                     ae.nerf.fast_inference = True
+                if args.bf16:
+                    key = f'{name}_bf16_{n}objects_threads{threads}_batch16'
+                    results[key] = measure(WorldModel(ae, net, bf16=True), scenes, names, args.samples, 16)
+                    print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
     out = {'samples_per_run': args.samples, 'tasks': args.tasks, 'objects': args.objects,
            'models': {item.partition('=')[0]: item.partition('=')[2] for item in args.models},
-           'machine': {'cpu_count': os.cpu_count()}, 'results': results, 'same_trees_fast_vs_plain': same_trees,
+           'machine': {'cpu_count': os.cpu_count(), 'native_bf16': native_bf16()}, 'results': results,
+           'same_trees_fast_vs_plain': same_trees,
            'command': ' '.join(['expansion_speed.py', *sys.argv[1:]])}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))

@@ -39,7 +39,7 @@ from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_m
 from nerfdyn_model.refine import refine_latents
 from nerfdyn_model.rollout_eval import VARIANTS as ROLLOUT_VARIANTS
 from nerfdyn_model.rollout_eval import plot_curves, prediction_strip, psnr_curve, rollout_episode, summarize_curves
-from nerfdyn_model.train_autoencoder import frame_tensors, preview
+from nerfdyn_model.train_autoencoder import frame_tensors, preview_grid
 from nerfdyn_model.world_model import WorldModel
 from nerfdyn_perception.masks import Masker, load_object_table
 
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     masker = Masker(load_object_table())
     pusher = masker.table.names[(masker.table.pusher_label or 1) - 1]
     groups: dict[int, list[dict]] = defaultdict(list)
-    previews: dict[int, SceneFrame] = {}
+    previews: dict[int, np.ndarray] = {}
     t0 = time.monotonic()
     rollout_models = {}
     if args.rollouts or args.rollouts_only:
@@ -197,12 +197,13 @@ def main(argv: list[str] | None = None) -> int:
                 _png(dump / f'{stem}_render.png', _strip(row['renders']))
                 _png(dump / f'{stem}_target.png', _strip(row['targets']))
                 cv2.imwrite(str(dump / f'{stem}_mask.png'), _strip([m.astype(np.uint8) * 255 for m in row['masks']]))
+            if frame.num_objects not in previews:   # the first frame's renders, as scored (refined or not)
+                previews[frame.num_objects] = preview_grid(row['targets'], row['renders'], row['held_renders'])
             for key in ('renders', 'held_renders', 'targets', 'masks'):
                 row.pop(key)
             groups[frame.num_objects].append(row)
-            previews.setdefault(frame.num_objects, frame)
-    for n, frame in previews.items():
-        cv2.imwrite(str(out / f'grid_{n}_objects.png'), preview(model, frame, args.device))
+    for n, grid in previews.items():
+        cv2.imwrite(str(out / f'grid_{n}_objects.png'), grid)
     result = {
         'checkpoint': str(ckpt),
         'checkpoint_info': extra,

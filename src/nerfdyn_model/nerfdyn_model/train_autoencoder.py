@@ -51,14 +51,20 @@ def preview(model: CompositionalAutoencoder, frame: SceneFrame, device, scale: i
     V = images.shape[0]
     H, W = frame.images.shape[1:3]
     state = model.encode(images, labels, proj, objs)
-    rows = []
+    targets, recons, novels = [], [], []
     for v in range(V):
         others = [u for u in range(V) if u != v]
         held = model.encode(images[others], labels[others], proj[others], objs)
-        target, _ = target_and_mask(frame, v, model.cfg)
-        recon = model.render_image(state, proj[v], W, H).cpu().numpy()
-        novel = model.render_image(held, proj[v], W, H).cpu().numpy()
-        rows.append(np.concatenate([target, recon, novel], axis=1))
+        targets.append(target_and_mask(frame, v, model.cfg)[0])
+        recons.append(model.render_image(state, proj[v], W, H).cpu().numpy())
+        novels.append(model.render_image(held, proj[v], W, H).cpu().numpy())
+    return preview_grid(targets, recons, novels, scale)
+
+
+def preview_grid(targets: list[np.ndarray], recons: list[np.ndarray], novels: list[np.ndarray],
+                 scale: int = 3) -> np.ndarray:
+    """BGR grid of per-view (H, W, 3) RGB images in [0, 1]: a row per view, target | reconstruction | held out."""
+    rows = [np.concatenate(row, axis=1) for row in zip(targets, recons, novels, strict=True)]
     grid = (np.clip(np.concatenate(rows, axis=0), 0, 1) * 255).astype(np.uint8)
     grid = cv2.resize(grid, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     return cv2.cvtColor(grid, cv2.COLOR_RGB2BGR)

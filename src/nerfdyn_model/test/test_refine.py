@@ -87,3 +87,20 @@ def test_evaluate_scores_the_refined_encoding(frames, model):
     refined = evaluate_frame(model, frames[0], 'cpu', names, refine_steps=40, refine_lr=5e-2)
     assert refined['masked_psnr'] > plain['masked_psnr']
     assert np.isfinite(refined['heldout_view_psnr'])
+
+
+def test_evaluate_cli_writes_the_refined_scores_and_grids(tmp_path, bag, model):
+    import json
+
+    from nerfdyn_model.checkpoint import save_checkpoint
+    from nerfdyn_model.evaluate import main
+
+    ckpt = save_checkpoint(tmp_path / 'tiny.pt', model)
+    out = tmp_path / 'eval'
+    assert main(['--data', str(bag), '--out', str(out), '--checkpoint', str(ckpt), '--refine-steps', '3',
+                 '--threads', '1', '--quiet']) == 0
+    result = json.loads((out / 'evaluation.json').read_text())
+    assert result['refine_steps'] == 3 and result['by_num_objects']['2']['frames'] == 1
+    assert (out / 'grid_2_objects.png').is_file()
+    with pytest.raises(SystemExit):
+        main(['--data', str(bag), '--out', str(out), '--checkpoint', str(ckpt), '--refine-steps', '-1'])
