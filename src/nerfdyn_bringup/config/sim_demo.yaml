@@ -32,7 +32,7 @@ model_node:
     num_threads: 0                         # torch CPU threads, 0 = torch default
     render_enabled: true
     render_every: 1
-    render_camera: virtual                 # or a calibration camera name, e.g. cam0
+    render_camera: cam0                    # the demo's camera panel (`demo --camera`); 'virtual': render_eye...
     render_eye: [0.0, -0.33, 0.64]
     render_target: [0.0, 0.0, 0.02]
     render_fov_deg: 45.0
