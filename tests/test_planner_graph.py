@@ -286,6 +286,7 @@ def test_planner_node_exits_with_a_clear_message_on_bad_parameters(ros_graph):
                            (['-p', 'task_path:=/nonexistent/task.yaml'], '/nonexistent/task.yaml'),
                            (['-p', 'goal_margin:=0.01', '-p', 'hold_margin:=0.02'], 'hold_margin'),
                            (['-p', 'box_order:=random'], 'box_order'),
+                           (['-p', 'bf16:=maybe'], 'bf16 must be one of'),
                            (['-p', 'dynamics_path:=/nonexistent/dynamics.pt'], 'no such checkpoint')]:
         proc = subprocess.run([exe, '--ros-args', *args], env=ros_graph.env, capture_output=True, text=True,
                               timeout=60)
