@@ -26,7 +26,7 @@ import torch
 from latent_refinement import masked_psnr
 from tqdm import tqdm
 
-from nerfdyn_model.autoencoder import CompositionalAutoencoder, silhouette_loss
+from nerfdyn_model.autoencoder import CompositionalAutoencoder, state_loss
 from nerfdyn_model.config import named_config
 from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, training_sample
 from nerfdyn_model.encoder import ObjectState
@@ -87,7 +87,6 @@ def main(argv: list[str] | None = None) -> int:
                                   {'params': latents.parameters(), 'lr': args.latent_lr}])
     # Adam skips parameters whose grad is None: only the sampled frame's latents move in a step
     sample_cfg = replace(cfg, holdout_view_probability=0.0)
-    with_silhouette = cfg.silhouette_weight > 0
     rng = np.random.default_rng(args.seed)
     marks = sorted(m for m in args.marks if m <= args.cpu_minutes)
     curve, step, cpu = [], 0, 0.0
@@ -103,13 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         i = int(rng.integers(len(frames)))
         sample = training_sample(frames[i], sample_cfg, rng)
         if len(sample.pixels):
-            st = state_of(i)
-            out = model.render_view_pixels(st, sample.projections, sample.ray_views, sample.pixels, jitter=True,
-                                           object_opacity=with_silhouette)
-            loss = ((out.rgb - sample.target_rgb) ** 2).mean()
-            if with_silhouette:
-                loss = loss + cfg.silhouette_weight * silhouette_loss(out.object_opacity, sample.target_labels,
-                                                                      st.labels)
+            loss = state_loss(model, state_of(i), sample, cfg.silhouette_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

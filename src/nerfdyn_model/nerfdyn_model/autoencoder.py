@@ -126,6 +126,18 @@ class CompositionalAutoencoder(nn.Module):
         return loss, rgb_all
 
 
+def state_loss(model: CompositionalAutoencoder, state: ObjectState, sample: TrainingSample,
+               silhouette_weight: float) -> Tensor:
+    """The training loss of one sample's rays rendered from a given state (the encoder's or free latents):
+    the mean squared color error, plus ``silhouette_weight`` · the silhouette BCE when it is > 0."""
+    out = model.render_view_pixels(state, sample.projections, sample.ray_views, sample.pixels, jitter=True,
+                                   object_opacity=silhouette_weight > 0)
+    loss = ((out.rgb - sample.target_rgb) ** 2).mean()
+    if silhouette_weight > 0:
+        loss = loss + silhouette_weight * silhouette_loss(out.object_opacity, sample.target_labels, state.labels)
+    return loss
+
+
 def silhouette_loss(object_opacity: Tensor, ray_labels: Tensor, object_labels: Tensor) -> Tensor:
     """Mean BCE of each object's opacity share A_j (m, R) against its own mask M_j at the rays
     (``ray_labels`` (R,) == ``object_labels`` (m,)): near 0 when the render's silhouettes match the

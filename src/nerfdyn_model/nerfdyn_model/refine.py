@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from nerfdyn_model.autoencoder import CompositionalAutoencoder, silhouette_loss
+from nerfdyn_model.autoencoder import CompositionalAutoencoder, state_loss
 from nerfdyn_model.data import SceneFrame, training_sample
 from nerfdyn_model.encoder import ObjectState
 
@@ -59,7 +59,6 @@ def refine_latents(model: CompositionalAutoencoder, frame: SceneFrame, state: Ob
     free = state.latents[keep].detach().clone().requires_grad_(True)
     optimizer = torch.optim.Adam([free], lr=learning_rate)
     rng = np.random.default_rng(seed)
-    with_silhouette = cfg.silhouette_weight > 0
     was_training = model.training
     model.eval()
 
@@ -75,12 +74,7 @@ def refine_latents(model: CompositionalAutoencoder, frame: SceneFrame, state: Ob
                 if not len(sample.pixels):
                     break
                 st = ObjectState(current(), state.centers, state.boxes, state.labels)
-                out = model.render_view_pixels(st, sample.projections, sample.ray_views, sample.pixels,
-                                               jitter=True, object_opacity=with_silhouette)
-                loss = ((out.rgb - sample.target_rgb) ** 2).mean()
-                if with_silhouette:
-                    loss = loss + cfg.silhouette_weight * silhouette_loss(out.object_opacity, sample.target_labels,
-                                                                          state.labels)
+                loss = state_loss(model, st, sample, cfg.silhouette_weight)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
