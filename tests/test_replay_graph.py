@@ -87,8 +87,10 @@ def _replay_into_graph(ros_graph, graph_client, bag: Path, replay_args: list[str
     ros_graph.wait_for_log(mask, 'mask_node ready')
     ros_graph.wait_for_log(model, 'model_node ready', timeout=60)
     out = Encodings(graph_client.node)
+    # --delay: every subscription of both nodes matched before the first frame (3 s lost the first frame of
+    # the first pass in 3 of 5 fresh-clone runs on a loaded 2-core machine; 6 s: 9 of 9 passed)
     replay = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--loop', '--rate', str(RATE),
-                             '--wait-for-subscriber', '10', '--delay', '3.0', *replay_args)
+                             '--wait-for-subscriber', '10', '--delay', '6.0', *replay_args)
     end = time.monotonic() + 90
     while f'pass {PASSES} done' not in replay.log():   # then stop, before the next pass starts
         graph_client.spin_for(0.05)
