@@ -230,7 +230,8 @@ def test_planner_killed_mid_task_resumes_from_a_fresh_observation(ros_graph, gra
     n = len(cell.commands)
 
     planner = _start_planner(ros_graph, dynamics_path)
-    graph_client.spin_until(lambda: len(cell.commands) >= n + 1, 40, 'a command from the restarted planner')
+    # a cold start plus a first plan (up to max_seconds): 40 s was too short once under full-suite load on 2 cores
+    graph_client.spin_until(lambda: len(cell.commands) >= n + 1, 90, 'a command from the restarted planner')
     resumed = cell.commands[n]
     assert resumed.stamp > killed
     here = cell.pusher_at(resumed.arrival)
