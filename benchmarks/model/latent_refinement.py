@@ -83,9 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     results = json.loads(out_path.read_text()) if out_path.is_file() else {}
     for ckpt in args.checkpoints:
         model, _ = load_checkpoint(ckpt, bf16=False)
-        model.eval()
-        for p_ in model.parameters():
-            p_.requires_grad_(False)
+        model.eval()              # refine_latents freezes the weights itself
         frames = [scene_frames(b, model.cfg, masker)[0] for b in find_bags(args.data)][:args.frames]
         t0 = time.monotonic()
         per_frame = [refine(model, f, args.steps, args.lr, args.seed + i, args.photometric_only)

@@ -61,8 +61,7 @@ def object_sigma(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, p
         return object_densities(field, cfg, state, points)[0]
     local, inside = _field_points(cfg, state, points)
     with bf16_autocast(cfg.bf16, points.device):
-        sigma = field.density(local, state.latents) if volumes is None else field.density(local, state.latents,
-                                                                                          volumes)
+        sigma = field.density(local, state.latents, volumes)
     return sigma.float() * inside
 
 

@@ -150,7 +150,7 @@ class WorldModel:
         lattice = self.ae.encoder.grid_points                                   # (D, H, W, 3)
         self._axes = (lattice[0, 0, :, 0], lattice[0, :, 0, 1], lattice[:, 0, 0, 2])   # x (W,), y (H,), z (D,)
         # a volume decoder with hull culling reads each box's window of X_h only (same grid, ~10x fewer reads)
-        self._windowed = hasattr(self.ae.nerf, 'density') and self.cfg.hull_culling
+        self._windowed = self.cfg.decoder == 'volume' and self.cfg.hull_culling
         # κ: the dynamics model's (its adjacency was trained with it), else the autoencoder's
         self.kappa = kappa if kappa is not None else \
             dynamics.cfg.occupancy_threshold if dynamics is not None else self.cfg.density_threshold
@@ -259,7 +259,7 @@ class WorldModel:
         shape = (n, size[2], size[1], size[0])
         points = torch.stack([xs[:, None, None, :].expand(shape), ys[:, None, :, None].expand(shape),
                               zs[:, :, None, None].expand(shape)], dim=-1).reshape(n, -1, 3)
-        local = points - centers.unsqueeze(1) if self.cfg.nerf_input == 'object_relative' else points
+        local = points - centers.unsqueeze(1)               # the volume decoder is object-relative (config check)
         window = mz[:, :, None, None] & my[:, None, :, None] & mx[:, None, None, :]
         with self._autocast(), bf16_autocast(self.cfg.bf16, self.device):     # as object_sigma runs it
             sigma = self.ae.nerf.density(local, latents, volumes).float()
@@ -334,7 +334,7 @@ class WorldModel:
         fresh = {}
         if todo:
             volumes = None
-            if rigid and hasattr(self.ae.nerf, 'decode'):   # a volume decoder: decode the one latent once
+            if rigid and self.cfg.decoder == 'volume':      # decode the one latent once
                 if 'density_volume' not in memo:
                     with self._autocast():
                         memo['density_volume'] = self.ae.nerf.decode(z[:1], density_only=True)

@@ -184,8 +184,8 @@ PARAMETERS: dict[str, tuple] = {
     'device': ('cpu', "torch device of the model: 'cpu', 'cuda' or 'cuda:N'", {}),
     'num_threads': (0, 'torch CPU threads (0 = torch default)', ints(0, 256)),
     'bf16': ('off', "the GNN and the occupancy decoding in bf16: 'off', 'on', or 'auto' (on where the device "
-                    'computes bf16 natively: AVX512-BF16 or AMX CPUs, CUDA); ~1.6x the expansions/s there, plans '
-                    'differ from fp32 by millimeters', {}),
+                    'computes bf16 natively: AVX512-BF16 or AMX CPUs, CUDA); ~1.4x the expansions/s with 4 boxes on '
+                    'an AVX512-BF16 CPU, plans differ from fp32 by millimeters', {}),
     'diagnostics_period': (1.0, 'seconds between /diagnostics reports (and one at every state change)',
                            floats(0.05, 60.0)),
     'warn_period': (5.0, 'at most one warning per reason in this many seconds', floats(0.0, 3600.0)),
