@@ -236,7 +236,11 @@ def test_planner_killed_mid_task_resumes_from_a_fresh_observation(ros_graph, gra
     assert resumed.stamp > killed
     here = cell.pusher_at(resumed.arrival)
     assert math.hypot(*(resumed.xyz[:2] - here[:2])) <= STEP + EPS, (resumed.xyz, here)
-    _check_commands(cell)
+    # Steps are checked within each planner's run: a command the killed planner published as it died can
+    # reach this subscriber but not sim_node (reliable delivery needs the dead writer to resend), so the
+    # restarted planner rightly steps from where the pusher is, not from that command.
+    _check_commands(cell.commands[:n])
+    _check_commands(cell.commands[n:])
     graph_client.spin_for(1.2)
     assert _sim_rejected(cell) == 0, cell.sim[-1]
     assert sim.running() and planner.running()

@@ -32,6 +32,10 @@ LEVERS: dict[str, dict] = {
     'mlp_silhouette': {'silhouette_weight': 0.1, 'background_rays': 0.1},
     'volume': {'decoder': 'volume'},
     'volume_silhouette': {'decoder': 'volume', 'silhouette_weight': 0.1, 'background_rays': 0.1},
+    # Φ's 8 x 32 x 32 lattice over 16 x 16 x 10 cm around the object (0.5 cm voxels in x, y) instead of
+    # the whole workspace's 40 x 40 x 10 cm (1.25 cm), where a box fills a few voxels
+    'volume_silhouette_phi_local': {'decoder': 'volume', 'silhouette_weight': 0.1, 'background_rays': 0.1,
+                                    'phi_extent': [0.16, 0.16, 0.1]},
 }
 # Schedule levers: a config lever's fields plus train_autoencoder options (the run resumes from a copy of
 # that lever's run, so both curves share everything up to the point where the schedule differs).

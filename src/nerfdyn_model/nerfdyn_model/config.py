@@ -17,7 +17,9 @@ class AutoencoderConfig:
     visual-hull center (a departure from the paper, docs/design.md); ``'absolute'`` is the paper's.
     ``phi_input='object_centered'`` gives Φ y_j on X_h translated so that the object's visual-hull
     center sits at the workspace center (the paper: X_h itself, ``'workspace'``), so Φ's dense layers
-    see every object in the same place and translations leave z unchanged.
+    see every object in the same place and translations leave z unchanged. ``phi_extent`` (x, y, z) m
+    shrinks that grid to a box of this size around the center (the same ``grid`` voxels, finer); empty:
+    the workspace's size.
     ``mask_channel`` adds the fraction of views whose mask contains a voxel as one more Φ input channel.
     ``hull_culling`` multiplies each object's density by the indicator of its visual-hull box (the
     renderer then only evaluates the NeRF inside it).
@@ -48,6 +50,7 @@ class AutoencoderConfig:
     latent_dim: int = 64                               # k
     mask_channel: bool = True
     phi_input: str = 'workspace'                       # or 'object_centered' (X_h around the object)
+    phi_extent: tuple[float, ...] = ()                 # object_centered: (x, y, z) m of Φ's grid; () = X
     # NeRF f
     nerf_lift: int = 64
     nerf_hidden: tuple[int, ...] = (256, 256, 256)
@@ -82,6 +85,10 @@ class AutoencoderConfig:
             raise ValueError(f"nerf_input must be 'absolute' or 'object_relative', got {self.nerf_input!r}")
         if self.phi_input not in ('workspace', 'object_centered'):
             raise ValueError(f"phi_input must be 'workspace' or 'object_centered', got {self.phi_input!r}")
+        if self.phi_extent and (self.phi_input != 'object_centered' or len(self.phi_extent) != 3
+                                or min(self.phi_extent) <= 0):
+            raise ValueError(f"phi_extent must be empty or 3 positive sizes (m) with phi_input='object_centered', "
+                             f'got {self.phi_extent} with {self.phi_input!r}')
         if self.nerf_conditioning not in ('input', 'film'):
             raise ValueError(f"nerf_conditioning must be 'input' or 'film', got {self.nerf_conditioning!r}")
         if self.decoder not in ('mlp', 'volume'):

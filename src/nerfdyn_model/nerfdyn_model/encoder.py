@@ -171,17 +171,18 @@ class ObjectEncoder(nn.Module):
         lo, hi = torch.tensor(cfg.workspace_min), torch.tensor(cfg.workspace_max)
         self.register_buffer('voxel_size', (hi - lo) / torch.tensor(cfg.grid[::-1], dtype=torch.float32),
                              persistent=False)
+        # Φ's lattice around an object center (object_centered): X_h's own, or a smaller box, same voxels
+        half = torch.tensor(cfg.phi_extent) / 2 if cfg.phi_extent else (hi - lo) / 2
+        self.register_buffer('phi_offsets', voxel_centers(-half, half, cfg.grid).reshape(-1, 3), persistent=False)
 
     def forward(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor) -> ObjectState:
         """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); object_labels (m,)."""
         return self.encode_with_volumes(images, labels, projections, object_labels)[0]
 
     def phi_points(self, centers: Tensor) -> Tensor:
-        """(m, N, 3) where Φ reads y_j with ``phi_input='object_centered'``: X_h moved onto each center."""
-        pts = self.grid_points.reshape(-1, 3)
-        middle = (torch.tensor(self.cfg.workspace_min, device=pts.device) +
-                  torch.tensor(self.cfg.workspace_max, device=pts.device)) / 2
-        return pts.unsqueeze(0) + (centers - middle).unsqueeze(1)
+        """(m, N, 3) where Φ reads y_j with ``phi_input='object_centered'``: Φ's lattice (X_h's, or one
+        over ``phi_extent``) moved onto each center."""
+        return self.phi_offsets.unsqueeze(0) + centers.unsqueeze(1)
 
     def centered_volumes(self, images: Tensor, labels: Tensor, projections: Tensor, object_labels: Tensor,
                          points: Tensor) -> Tensor:

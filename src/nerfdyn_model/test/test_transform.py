@@ -192,9 +192,9 @@ def test_shipped_model_shift_by_4cm_moves_the_occupancy(tmp_path):
 
 
 # ---------------------------------------------------------------------- Φ on a grid around the object
-@pytest.fixture
-def centered_scene(frames, make_config, make_sample):
-    cfg = make_config(phi_input='object_centered')
+@pytest.fixture(params=[(), (0.16, 0.16, 0.1)], ids=['workspace_extent', 'local_extent'])
+def centered_scene(request, frames, make_config, make_sample):
+    cfg = make_config(phi_input='object_centered', phi_extent=request.param)
     torch.manual_seed(0)
     model = CompositionalAutoencoder(cfg).eval()
     s = make_sample(frames[0], cfg)
@@ -210,8 +210,14 @@ def test_object_centered_reads_y_j_around_the_hull_center(centered_scene):
     enc, images, labels, proj, state = centered_scene
     _, vol = enc.encode_with_volumes(images, labels, proj, state.labels)
     pts = enc.phi_points(state.centers)                                               # (m, N, 3)
-    middle = (torch.tensor(enc.cfg.workspace_min) + torch.tensor(enc.cfg.workspace_max)) / 2
-    torch.testing.assert_close(pts.mean(dim=1), state.centers - middle + enc.grid_points.reshape(-1, 3).mean(0))
+    lo, hi = torch.tensor(enc.cfg.workspace_min), torch.tensor(enc.cfg.workspace_max)
+    extent = torch.tensor(enc.cfg.phi_extent) if enc.cfg.phi_extent else hi - lo
+    voxel = extent / torch.tensor(enc.cfg.grid[::-1], dtype=torch.float32)
+    torch.testing.assert_close(pts.mean(dim=1), state.centers)
+    # the lattice spans the extent to half a voxel inside each face, with the same voxels as X_h
+    torch.testing.assert_close(pts.amax(dim=1) - pts.amin(dim=1), (extent - voxel).expand(len(pts), 3))
+    if not enc.cfg.phi_extent:   # X_h itself, moved
+        torch.testing.assert_close(pts[0] - pts[0, :1], enc.grid_points.reshape(-1, 3) - enc.grid_points[0, 0, :1])
     for j in range(len(state.labels)):
         y, fraction = _volumes(enc, images, labels, proj, state.labels[j:j + 1], pts[j])
         torch.testing.assert_close(vol[j:j + 1], _phi_input(enc, y, fraction), atol=1e-6, rtol=1e-5)
@@ -236,3 +242,7 @@ def test_object_centered_latents_ignore_translations_and_follow_rotations(center
 def test_phi_input_is_validated(make_config):
     with pytest.raises(ValueError, match='phi_input'):
         make_config(phi_input='centred')
+    with pytest.raises(ValueError, match='phi_extent'):
+        make_config(phi_input='workspace', phi_extent=(0.16, 0.16, 0.1))
+    with pytest.raises(ValueError, match='phi_extent'):
+        make_config(phi_input='object_centered', phi_extent=(0.16, 0.0, 0.1))
