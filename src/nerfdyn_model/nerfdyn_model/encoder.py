@@ -55,24 +55,44 @@ class FeatureEncoder(nn.Module):
         self.bf16 = cfg.bf16                      # the MLPs only: projections and labels stay fp32
 
     def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor,
-                every_pair: bool = False, wanted: Tensor | None = None) -> ViewSamples:
+                every_pair: bool = False) -> ViewSamples:
         """images (V, 3, H, W) in [0, 1]; labels (V, H, W) long; projections (V, 3, 4); points (N, 3).
 
-        E is evaluated where a view sees an object there, or only the object ``wanted`` (N,) when a
-        point is read for one object alone. ``every_pair`` evaluates it at every (view, point) (the
-        plain path the tests compare the fast one with; features there are E's values instead of 0)."""
+        E is evaluated where a view sees an object there (points read for one object each:
+        ``pooled``). ``every_pair`` evaluates it at every (view, point) (the plain path the tests
+        compare the fast one with; features there are E's values instead of 0)."""
         V = images.shape[0]
-        norm, depth, lab = self.point_labels(labels, projections, points)
-        rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
-                            align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
-        coords = torch.cat([norm, depth.unsqueeze(-1)], dim=-1)
+        rgb, coords, lab = self._inputs(images, labels, projections, points)
         # y_j only averages E where a view's label is an object (label > 0), so E runs on those pairs
         # alone (~20 % of them): the same y_j, forward and backward, at a fifth of the cost
         if every_pair:
             return ViewSamples(self._features(rgb, coords), lab)
-        seen = ((lab > 0) if wanted is None else (lab == wanted)).nonzero(as_tuple=True)
+        seen = (lab > 0).nonzero(as_tuple=True)
         feats = self._features(rgb[seen], coords[seen])
         return ViewSamples(feats.new_zeros(V, points.shape[0], feats.shape[-1]).index_put(seen, feats), lab)
+
+    def pooled(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor,
+               wanted: Tensor) -> tuple[Tensor, Tensor]:
+        """y at points (N, 3) each read for one object ``wanted`` (N,): the mean of E over the views whose
+        label there is that object, (N, n_o) (0 where none is), and how many views that is, (N,).
+
+        ``object_features`` of ``forward(..., wanted=wanted)`` without its (V, N, n_o) tensor: E runs on
+        the seen pairs and an index_add sums them per point (a third of a training step less on a CPU)."""
+        rgb, coords, lab = self._inputs(images, labels, projections, points)
+        seen = lab == wanted
+        view, point = seen.nonzero(as_tuple=True)
+        feats = self._features(rgb[view, point], coords[view, point])
+        count = seen.sum(dim=0).to(feats.dtype)
+        y = feats.new_zeros(points.shape[0], feats.shape[-1]).index_add(0, point, feats)
+        return y / count.clamp(min=1).unsqueeze(-1), count
+
+    def _inputs(self, images: Tensor, labels: Tensor, projections: Tensor,
+                points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """E's inputs at every (view, point): (V, N, 3) bilinear colors, (V, N, 3) (u, v, d), (V, N) labels."""
+        norm, depth, lab = self.point_labels(labels, projections, points)
+        rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
+                            align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
+        return rgb, torch.cat([norm, depth.unsqueeze(-1)], dim=-1), lab
 
     @staticmethod
     def point_labels(labels: Tensor, projections: Tensor, points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -97,15 +117,13 @@ def object_features(samples: ViewSamples, object_labels: Tensor) -> tuple[Tensor
     """y_j at the sampled points for every object j (mean of E over the views whose mask holds x).
 
     Args:
-        samples: features (V, N, n_o) and labels (V, N) at points every object reads, or (V, m, N, n_o)
-            and (V, m, N) at each object's own points.
+        samples: features (V, N, n_o) and labels (V, N) at points every object reads (each object's own
+            points: ``FeatureEncoder.pooled``).
         object_labels: (m,) the objects' labels in the label images.
     Returns:
         y: (m, N, n_o) (0 where no view sees the object); fraction: (m, N) share of views that do.
     """
-    labels, features = samples.labels, samples.features
-    if labels.dim() == 2:
-        labels, features = labels.unsqueeze(1), features.unsqueeze(1)
+    labels, features = samples.labels.unsqueeze(1), samples.features.unsqueeze(1)
     hits = (labels == object_labels.view(1, -1, 1)).to(features.dtype)                              # (V, m, N)
     count = hits.sum(dim=0)                                                                           # (m, N)
     # A broadcast sum over views: einsum's bmm path here costs ~10x more, forward and backward.
@@ -188,11 +206,9 @@ class ObjectEncoder(nn.Module):
                          points: Tensor) -> Tensor:
         """(m, C, D, H, W) Φ's input for object j read at its own points (m, N, 3) (one E call for all)."""
         m, N = points.shape[:2]
-        samples = self.E(images, labels, projections, points.reshape(-1, 3), wanted=object_labels.repeat_interleave(N))
-        V = samples.labels.shape[0]
-        # (V, m, N) per object: a reshape, not slices (a slice's backward zero-fills the whole tensor)
-        per_object = ViewSamples(samples.features.reshape(V, m, N, -1), samples.labels.reshape(V, m, N))
-        return self.volumes(per_object, object_labels)
+        y, count = self.E.pooled(images, labels, projections, points.reshape(-1, 3), object_labels.repeat_interleave(N))
+        # a reshape, not slices (a slice's backward zero-fills the whole tensor)
+        return self._phi_input(y.reshape(m, N, -1), count.reshape(m, N) / labels.shape[0])
 
     def transformed(self, images: Tensor, labels: Tensor, projections: Tensor, state: ObjectState,
                     q: Tensor) -> ObjectState:
@@ -214,9 +230,12 @@ class ObjectEncoder(nn.Module):
 
     def volumes(self, samples: ViewSamples, object_labels: Tensor) -> Tensor:
         """(m, C, D, H, W) Φ's input on X_h: y_j (and the mask fraction channel) for every object."""
-        y, fraction = object_features(samples, object_labels)                        # (m, N, C), (m, N)
+        return self._phi_input(*object_features(samples, object_labels))
+
+    def _phi_input(self, y: Tensor, fraction: Tensor) -> Tensor:
+        """y (m, N, C) and the view fraction (m, N) on Φ's lattice → Φ's input (m, C (+1), D, H, W)."""
         D, H, W = self.cfg.grid
-        vol = y.transpose(1, 2).reshape(len(object_labels), -1, D, H, W)
+        vol = y.transpose(1, 2).reshape(len(y), -1, D, H, W)
         if self.cfg.mask_channel:
             vol = torch.cat([vol, fraction.reshape(-1, 1, D, H, W)], dim=1)
         return vol

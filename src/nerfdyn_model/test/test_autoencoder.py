@@ -162,6 +162,39 @@ def test_encoder_features_only_where_objects_are_seen(frames, make_config, make_
         torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)
 
 
+def test_pooled_features_on_each_objects_grid_match_the_dense_path(frames, make_config, make_sample):
+    """Object-centered Φ input from ``FeatureEncoder.pooled`` (E on the seen pairs, an index_add per
+    point) equals y_j of E evaluated at every (view, point) of the object's own grid, masked and averaged
+    over the views: the latents and E's and Φ's gradients."""
+    from nerfdyn_model.encoder import object_features
+
+    cfg = make_config(phi_input='object_centered', phi_extent=(0.16, 0.16, 0.1))
+    torch.manual_seed(0)
+    enc = CompositionalAutoencoder(cfg).encoder
+    sample = make_sample(frames[1], cfg, seed=2)
+    images, labels, proj, objects = sample.images, sample.labels, sample.projections, sample.object_labels
+    results = []
+    for pooled in (True, False):
+        enc.zero_grad(set_to_none=True)
+        if pooled:
+            state, _ = enc.encode_with_volumes(images, labels, proj, objects)
+            z = state.latents
+        else:
+            centers = enc.encode_with_volumes(images, labels, proj, objects)[0].centers.detach()
+            points = enc.phi_points(centers)
+            vols = [enc._phi_input(*object_features(enc.E(images, labels, proj, points[j], every_pair=True),
+                                                    objects[j:j + 1])) for j in range(len(objects))]
+            z = enc.Phi(torch.cat(vols))
+        (z ** 2).sum().backward()
+        results.append((z.detach(), {n: p.grad.clone() for n, p in enc.named_parameters()}))
+    (z_fast, g_fast), (z_plain, g_plain) = results
+    torch.testing.assert_close(z_fast, z_plain, rtol=1e-5, atol=1e-6)
+    assert g_fast.keys() == g_plain.keys()
+    for name in g_plain:
+        torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)
+    assert all(g.abs().sum() > 0 for n, g in g_fast.items() if n.startswith('E.')), 'E is trained through y_j'
+
+
 def test_bf16_gives_the_fp32_loss_and_keeps_the_geometry(frames, make_config, make_sample):
     """bf16 autocast covers the MLPs and convolutions only: the hull boxes (from projections and labels)
     are bit-identical, the loss and latents agree to bf16 precision."""
