@@ -78,11 +78,12 @@ def object_densities(field: nn.Module, cfg: AutoencoderConfig, state: ObjectStat
     m, P = state.latents.shape[0], points.shape[0]
     local, inside = _field_points(cfg, state, points)
     autocast = bf16_autocast(cfg.bf16, points.device)
-    # a volume is decoded once per object and read everywhere: culling would save nothing
-    if dense or not cfg.hull_culling or cfg.decoder == 'volume':
+    if dense or not cfg.hull_culling:
         with autocast:
             s, c = field(local, state.latents)
         return s.float() * inside, c.float()
+    if cfg.decoder == 'volume':
+        return _read_volumes_in_boxes(field, state, local, inside, autocast)
     obj, idx = inside.nonzero(as_tuple=True)
     sigma = points.new_zeros(m, P)
     color = points.new_zeros(m, P, 3)
@@ -117,3 +118,24 @@ def render_rays(field: nn.Module, cfg: AutoencoderConfig, state: ObjectState, or
         share = sigma_j.reshape(-1, R, S) / sigma.clamp(min=1e-8).unsqueeze(0)
         shares = (weights.unsqueeze(0) * share).sum(-1)                                       # (m, R)
     return RenderOutput((weights.unsqueeze(-1) * color).sum(1), weights.sum(1), (weights * t).sum(1), shares)
+
+
+def _read_volumes_in_boxes(field: nn.Module, state: ObjectState, local: Tensor, inside: Tensor,
+                           autocast) -> tuple[Tensor, Tensor]:
+    """The volume decoder's σ_j, c_j (m, P), (m, P, 3) read only at the points in each object's hull
+    box (``inside`` (m, P); zeros elsewhere): each object decoded once, its box points packed first and
+    padded to the largest count, so the trilinear reads (and their backward) skip the other ~90 %."""
+    m, P = inside.shape
+    counts = inside.sum(dim=1)
+    width = int(counts.max()) if m else 0
+    sigma, color = local.new_zeros(m, P), local.new_zeros(m, P, 3)
+    if width == 0:
+        return sigma, color
+    order = torch.argsort(inside.to(torch.uint8), dim=1, descending=True, stable=True)[:, :width]   # (m, width)
+    kept = (torch.arange(width, device=local.device) < counts.unsqueeze(1)).to(local.dtype)
+    with autocast:
+        s, c = field(torch.gather(local, 1, order.unsqueeze(-1).expand(-1, -1, 3)), state.latents)
+    # padding entries point at points outside the box: they write the zeros those already hold
+    sigma = sigma.scatter(1, order, s.float() * kept)
+    color = color.scatter(1, order.unsqueeze(-1).expand(-1, -1, 3), c.float() * kept.unsqueeze(-1))
+    return sigma, color

@@ -108,9 +108,11 @@ def test_gradients_reach_the_encoder(frames, make_config, make_sample, nerf_inpu
 
 
 # ---------------------------------------------------------------------- fast path = plain path
-@pytest.mark.parametrize('nerf_input', ['object_relative', 'absolute'])
-def test_fast_path_equals_plain_path(frames, make_config, make_sample, nerf_input):
-    cfg = make_config(hull_culling=True, bf16=False, nerf_input=nerf_input, rays_per_step=256)
+@pytest.mark.parametrize('decoder, nerf_input', [('mlp', 'object_relative'), ('mlp', 'absolute'),
+                                                 ('volume', 'object_relative')])
+def test_fast_path_equals_plain_path(frames, make_config, make_sample, decoder, nerf_input):
+    cfg = make_config(hull_culling=True, bf16=False, nerf_input=nerf_input, rays_per_step=256, decoder=decoder,
+                      silhouette_weight=0.1 if decoder == 'volume' else 0.0)
     torch.manual_seed(0)
     model = CompositionalAutoencoder(cfg).eval()                 # eval: no jitter, same samples on both paths
     sample = make_sample(frames[1], cfg, seed=3)
