@@ -131,11 +131,11 @@ def compare_models(args) -> int:
         for threads in args.threads:
             torch.set_num_threads(threads)
             for name, (ae, net) in models.items():
-                paths = [('', True)] + ([('_plain', False)] if args.plain and hasattr(ae.nerf, 'fast_inference')
+                paths = [('', True)] + ([('_plain', False)] if args.plain and hasattr(ae.nerf, 'fast_path')
                                         else [])
                 for suffix, fast in paths:
-                    if hasattr(ae.nerf, 'fast_inference'):
-                        ae.nerf.fast_inference = fast
+                    if hasattr(ae.nerf, 'fast_path'):
+                        ae.nerf.fast_path = fast
                     key = f'{name}{suffix}_{n}objects_threads{threads}_batch16'
                     results[key] = measure(WorldModel(ae, net), scenes, names, args.samples, 16)
                     print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
@@ -143,8 +143,8 @@ def compare_models(args) -> int:
                     fast, plain = (results[f'{name}{s}_{n}objects_threads{threads}_batch16'] for s in ('', '_plain'))
                     same_trees[f'{name}_{n}objects_threads{threads}'] = fast['tree_sizes'] == plain['tree_sizes'] \
                         and fast['com_paths'] == plain['com_paths']
-                if hasattr(ae.nerf, 'fast_inference'):
-                    ae.nerf.fast_inference = True
+                if hasattr(ae.nerf, 'fast_path'):
+                    ae.nerf.fast_path = True
                 if args.bf16:
                     key = f'{name}_bf16_{n}objects_threads{threads}_batch16'
                     results[key] = measure(WorldModel(ae, net, bf16=True), scenes, names, args.samples, 16)

@@ -393,7 +393,7 @@ def test_footprint_radii_of_the_shipped_model_match_the_boxes(bag):
     assert all(0.015 < r < 0.07 for r in radii)
 
 
-def test_the_volume_decoders_fast_inference_predicts_what_the_plain_path_does(frames, make_config):
+def test_the_volume_decoders_fast_path_predicts_what_the_plain_path_does(frames, make_config):
     """The planner's occupancy through the phase convolution and channels-last layers: the same rollout
     (occupancy, centers) as the plain transposed convolutions, so LS-RRT grows the same tree."""
     from nerfdyn_model.autoencoder import CompositionalAutoencoder
@@ -401,14 +401,14 @@ def test_the_volume_decoders_fast_inference_predicts_what_the_plain_path_does(fr
     torch.manual_seed(0)
     ae = CompositionalAutoencoder(make_config(decoder='volume', volume_channels=(8, 4), volume_grid=(8, 8, 8))).eval()
     plain = WorldModel(ae)
-    ae.nerf.fast_inference = False
+    ae.nerf.fast_path = False
     s0 = plain.encode_frame(frames[0])
     sigma = ae.densities(s0.objects(), plain.grid_points)
     kappa = float(sigma[sigma > 0].median())          # a threshold that the decoded values decide
     actions = np.array([[0.02, 0.0], [0.0, 0.02], [-0.014, 0.014], [0.02, 0.0]], np.float32)
     runs = []
     for fast in (True, False):
-        ae.nerf.fast_inference = fast
+        ae.nerf.fast_path = fast
         torch.manual_seed(1)
         net = PropagationNetwork(DynamicsConfig(latent_dim=ae.cfg.latent_dim, hidden=(32, 32), edge_dim=16))
         wm = WorldModel(ae, net, kappa=kappa)

@@ -204,7 +204,9 @@ def test_the_inference_decode_equals_the_training_one_and_follows_new_weights(ma
     field = VolumeField(cfg)
     z = torch.randn(3, cfg.latent_dim)
     x = (torch.rand(3, 50, 3) - 0.5) * torch.tensor(cfg.volume_extent)
-    trained = field.decode(z).detach()                          # grad enabled: the plain layer
+    field.fast_path = False
+    trained = field.decode(z).detach()                          # the plain layers
+    field.fast_path = True
     with torch.no_grad():
         torch.testing.assert_close(field.decode(z), trained, rtol=1e-4, atol=1e-5)
         torch.testing.assert_close(field.decode(z, density_only=True), trained[:, :1], rtol=1e-4, atol=1e-5)
@@ -213,3 +215,26 @@ def test_the_inference_decode_equals_the_training_one_and_follows_new_weights(ma
         again = field.decode(z)
     torch.testing.assert_close(again, field.decode(z).detach(), rtol=1e-4, atol=1e-5)
     assert not torch.allclose(again, trained, atol=1e-3)
+
+
+def test_the_training_decode_by_phases_has_the_plain_layers_gradients(make_config):
+    """With gradients the last layer runs by phases as well: the volumes and every gradient (latents,
+    weights) are those of the plain transposed convolutions."""
+    cfg = make_config(**VOLUME)
+    torch.manual_seed(0)
+    field = VolumeField(cfg)
+    z = torch.randn(3, cfg.latent_dim, requires_grad=True)
+    target = torch.randn(3, 4, *cfg.volume_grid)
+    results = []
+    for fast in (True, False):
+        field.fast_path = fast
+        field.zero_grad(set_to_none=True)
+        z.grad = None
+        volume = field.decode(z)
+        ((volume - target) ** 2).mean().backward()
+        results.append((volume.detach(), z.grad.clone(), {n: p.grad.clone() for n, p in field.named_parameters()}))
+    (v_fast, z_fast, g_fast), (v_plain, z_plain, g_plain) = results
+    torch.testing.assert_close(v_fast, v_plain, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(z_fast, z_plain, rtol=1e-4, atol=1e-7)
+    for name in g_plain:
+        torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-7, msg=name)
