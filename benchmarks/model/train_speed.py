@@ -38,6 +38,7 @@ import torch
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
 from nerfdyn_model.config import CONFIGS, AutoencoderConfig, named_config
 from nerfdyn_model.data import SceneFrame, find_bags, load_scene_frames, training_sample
+from nerfdyn_model.train_autoencoder import make_optimizer
 
 RESULTS = Path(__file__).resolve().parent / 'results'
 VARIANTS = {
@@ -106,7 +107,7 @@ def run_variant(cfg: AutoencoderConfig, dense: bool, frames: list[SceneFrame], s
     """Time ``warmup + steps`` training steps of a fresh model; medians over the timed steps."""
     torch.manual_seed(seed)
     model = CompositionalAutoencoder(cfg).to(device).train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    optimizer = make_optimizer(model)
     rng = np.random.default_rng(seed)
     nerf_points: list[int] = []
     hook = model.nerf.register_forward_pre_hook(lambda _m, inputs: nerf_points.append(int(inputs[0].shape[0])))

@@ -107,6 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def make_optimizer(model: torch.nn.Module) -> torch.optim.Optimizer:
+    """Adam at the config's rate, fused: one kernel over all tensors (2.5 against 16.6 ms a step for the
+    ``cpu`` model's 3.8 M weights on one EPYC core; the same update up to rounding)."""
+    return torch.optim.Adam(model.parameters(), lr=model.cfg.learning_rate, fused=True)
+
+
 def parse_overrides(items: list[str]) -> dict:
     out = {}
     for item in items:
@@ -161,9 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     held = [frames[i] for i in order[:args.holdout_frames]]
     train = [frames[i] for i in order[args.holdout_frames:]] or frames
     model.to(device)
-    # fused Adam: one kernel over all tensors (2.5 against 16.6 ms a step for these 3.8 M weights on one
-    # EPYC core, the same update up to rounding)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, fused=True)
+    optimizer = make_optimizer(model)
     floor = args.final_lr_fraction
     scene_cfg = replace(cfg, rays_per_step=cfg.rays_per_step // cfg.scenes_per_step)
 
