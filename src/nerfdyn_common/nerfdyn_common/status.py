@@ -37,9 +37,9 @@ class EndReason(StrEnum):
 
     NONE = 'none'
     SOLVED = 'solved'                              # state done
-    REPLAN_BUDGET_SPENT = 'replan_budget_spent'    # max_replans (or plans_per_box × boxes) plans made
-    PUSH_BUDGET_SPENT = 'push_budget_spent'        # max_pushes (or pushes_per_box × boxes) commands sent
-    TIME_BUDGET_SPENT = 'time_budget_spent'        # max_task_seconds (or task_seconds_per_box × boxes) gone
+    REPLAN_BUDGET_SPENT = 'replan_budget_spent'    # max_replans (or plans_per_box × boxes if more) plans made
+    PUSH_BUDGET_SPENT = 'push_budget_spent'        # max_pushes (or pushes_per_box × boxes if more) commands sent
+    TIME_BUDGET_SPENT = 'time_budget_spent'        # max_task_seconds (or task_seconds_per_box × boxes if more) gone
     EXECUTION_FAILED = 'execution_failed'          # the plan failed to execute max_failed_executions times
     # every end but SOLVED and NONE: the planner gave up; no more commands until ~/enable (a new attempt)
 

@@ -30,7 +30,7 @@ planner_node:
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m: replan when an observed center is this far from the plan's
     max_replans: 20                        # plans per task before giving up (end_reason replan_budget_spent)
-    # task budgets; a *_per_box value > 0 scales with the boxes the task places and replaces the fixed one
+    # task budgets; a *_per_box value > 0 scales with the boxes the task places, the fixed one its floor
     plans_per_box: 0                       # plans per box (0 = max_replans)
     max_failed_executions: 0               # give up after the plan failed to execute this often (paper: 10; 0 = off)
     max_pushes: 0                          # commands per task (0 = no limit)

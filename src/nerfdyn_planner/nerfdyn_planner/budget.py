@@ -1,8 +1,10 @@
 """Per-task budgets: how many pushes, plans and seconds a task may take before the planner gives up.
 
-Each budget is fixed or proportional to the number of boxes the task places (its goal regions): four
-boxes need about four times the pushes of one, and a budget sized for two boxes ends a four-box task half
-way. ``BudgetConfig`` holds the settings (planner_node parameters, ``plan_benchmark`` options);
+Each budget is fixed or grows with the number of boxes the task places (its goal regions): four boxes
+need about four times the pushes of one, and a budget sized for two boxes ends a four-box task half way.
+A per-box budget is ``per_box`` × boxes, never below the fixed one, so one setting serves tasks of any
+size (a one-box task keeps the fixed budget it was tuned with). ``BudgetConfig`` holds the settings
+(planner_node parameters, ``plan_benchmark`` options);
 ``BudgetConfig.for_task`` resolves them for one task into a ``TaskBudget``. The fixed plan budget is
 ``MPCConfig.max_replans`` and the paper's criterion (a task fails after its plan failed to execute ten
 times) is ``MPCConfig.max_failed_executions``: the controller counts both.
@@ -41,7 +43,8 @@ class TaskBudget:
 
 @dataclass(frozen=True)
 class BudgetConfig:
-    """Budget settings; a ``*_per_box`` value > 0 replaces the fixed one (0: not used)."""
+    """Budget settings; a ``*_per_box`` value > 0 gives per_box × boxes, at least the fixed value
+    (0: not used; a fixed 0, no limit, then sets no floor)."""
 
     max_pushes: int = 0              # pusher commands per task (0: no limit)
     pushes_per_box: int = 0          # > 0: this many pushes per box the task places
@@ -60,10 +63,11 @@ class BudgetConfig:
                 raise ValueError(f'{name} must be a finite number >= 0, got {v!r}')
 
     def for_task(self, boxes: int, fixed_plans: int) -> TaskBudget:
-        """The budgets of a task that places ``boxes`` boxes (at least 1 counts); ``fixed_plans``: the plan
-        budget when ``plans_per_box`` is 0."""
+        """The budgets of a task that places ``boxes`` boxes (at least 1 counts); ``fixed_plans``: the fixed
+        plan budget (``MPCConfig.max_replans``)."""
         n = max(int(boxes), 1)
-        pushes = self.pushes_per_box * n if self.pushes_per_box else (self.max_pushes or None)
-        plans = self.plans_per_box * n if self.plans_per_box else int(fixed_plans)
-        seconds = self.task_seconds_per_box * n if self.task_seconds_per_box else (self.max_task_seconds or None)
+        pushes = max(self.pushes_per_box * n, self.max_pushes) if self.pushes_per_box else (self.max_pushes or None)
+        plans = max(self.plans_per_box * n, int(fixed_plans)) if self.plans_per_box else int(fixed_plans)
+        seconds = max(self.task_seconds_per_box * n, self.max_task_seconds) if self.task_seconds_per_box \
+            else (self.max_task_seconds or None)
         return TaskBudget(pushes, plans, None if seconds is None else float(seconds))

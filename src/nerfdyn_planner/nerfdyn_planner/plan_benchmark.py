@@ -195,8 +195,8 @@ def markdown(summary: dict, args: dict, commands: list[str]) -> str:
 def describe_budgets(args: dict) -> str:
     """The per-task budgets of a run's arguments in words (runs from before an option existed lack it)."""
     def either(per_box: str, fixed: str, unit: str) -> str | None:
-        if args.get(per_box):
-            return f'{args[per_box]:g} {unit} per box'
+        if args.get(per_box):   # the fixed budget is its floor
+            return f'{args[per_box]:g} {unit} per box' + (f' (at least {args[fixed]:g})' if args.get(fixed) else '')
         return f'{args[fixed]:g} {unit}' if args.get(fixed) else None
 
     parts = [either('pushes_per_box', 'max_pushes', 'pushes'), either('plans_per_box', 'max_replans', 'plans'),

@@ -146,18 +146,19 @@ PARAMETERS: dict[str, tuple] = {
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
                          floats(1e-4, 1.0)),
     'max_replans': (20, 'plans per task before giving up (end_reason replan_budget_spent)', ints(1, 1_000_000)),
-    'plans_per_box': (0, 'plans per box the task places (replaces max_replans; 0 = use max_replans)',
+    'plans_per_box': (0, 'plans per box the task places, at least max_replans (0 = max_replans alone)',
                       ints(0, 1_000_000)),
     'max_failed_executions': (0, "give up once a plan failed to execute this many times, the paper's criterion is "
                                  '10 (end_reason execution_failed; 0 = no limit)', ints(0, 1_000_000)),
     'max_pushes': (0, 'pusher commands per task before giving up (end_reason push_budget_spent; 0 = no limit)',
                    ints(0, 100_000_000)),
-    'pushes_per_box': (0, 'pusher commands per box the task places (replaces max_pushes; 0 = use max_pushes)',
+    'pushes_per_box': (0, 'pusher commands per box the task places, at least max_pushes when that is > 0 '
+                          '(0 = max_pushes alone)',
                        ints(0, 1_000_000)),
     'max_task_seconds': (0.0, 'wall time per task from its first cycle before giving up (end_reason '
                               'time_budget_spent; 0 = no limit)', floats(0.0, 1e7)),
-    'task_seconds_per_box': (0.0, 'wall time per box the task places (replaces max_task_seconds; 0 = use '
-                                  'max_task_seconds)', floats(0.0, 1e6)),
+    'task_seconds_per_box': (0.0, 'wall time per box the task places, at least max_task_seconds when that is '
+                                  '> 0 (0 = max_task_seconds alone)', floats(0.0, 1e6)),
     'max_observation_age_s': (5.0, 'no command from an observation older than this (s)', floats(0.0, 60.0)),
     'command_settle_s': (0.4, 'an observation stamped less than this (s) after the last command does not show its '
                               'effect yet and is dropped', floats(0.0, 60.0)),

@@ -7,13 +7,17 @@ import pytest
 from nerfdyn_planner.budget import PUSHES, SECONDS, BudgetConfig, TaskBudget
 
 
-def test_a_per_box_budget_replaces_the_fixed_one_and_scales_with_the_boxes():
+def test_a_per_box_budget_scales_with_the_boxes_and_the_fixed_one_is_its_floor():
     fixed = BudgetConfig(max_pushes=80, max_task_seconds=300.0)
     assert fixed.for_task(4, fixed_plans=8) == TaskBudget(pushes=80, plans=8, seconds=300.0)
-    scaled = BudgetConfig(max_pushes=80, pushes_per_box=40, plans_per_box=4, task_seconds_per_box=60.0)
-    assert scaled.for_task(1, fixed_plans=8) == TaskBudget(pushes=40, plans=4, seconds=60.0)
-    assert scaled.for_task(4, fixed_plans=8) == TaskBudget(pushes=160, plans=16, seconds=240.0)
-    assert scaled.for_task(0, fixed_plans=8).pushes == 40               # a task with no goal still gets one box's
+    scaled = BudgetConfig(max_pushes=80, pushes_per_box=60, plans_per_box=4, max_task_seconds=100.0,
+                          task_seconds_per_box=60.0)
+    assert scaled.for_task(1, fixed_plans=8) == TaskBudget(pushes=80, plans=8, seconds=100.0)   # the floor
+    assert scaled.for_task(2, fixed_plans=8) == TaskBudget(pushes=120, plans=8, seconds=120.0)
+    assert scaled.for_task(4, fixed_plans=8) == TaskBudget(pushes=240, plans=16, seconds=240.0)
+    assert scaled.for_task(0, fixed_plans=8).pushes == 80               # a task with no goal still gets one box's
+    unlimited = BudgetConfig(pushes_per_box=40, task_seconds_per_box=60.0)   # a fixed 0 (no limit): no floor
+    assert unlimited.for_task(1, fixed_plans=8) == TaskBudget(pushes=40, plans=8, seconds=60.0)
     assert BudgetConfig().for_task(6, fixed_plans=20) == TaskBudget(pushes=None, plans=20, seconds=None)
 
 

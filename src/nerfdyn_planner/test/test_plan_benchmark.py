@@ -22,13 +22,13 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     for config in ('full', 'control_tree'):
         out = tmp_path / config
         argv = ['--objects', '1', '--tasks', '1', '--first-seed', '3', '--configs', config, '--max-samples', '48',
-                '--max-seconds', '2', '--max-pushes', '10', '--pushes-per-box', '3', '--max-cycles', '4',
+                '--max-seconds', '2', '--max-pushes', '2', '--pushes-per-box', '3', '--max-cycles', '4',
                 '--max-replans', '2', '--steer', '0.5', '--trace', '--quiet', '--out', str(out)]
         assert plan_benchmark.main(argv) == 0
         result = json.loads((out / 'plan_benchmark.json').read_text())
         task = result['tasks'][0]
         assert task['config'] == config and task['objects'] == 1 and task['seed'] == 3
-        assert task['budget'] == {'pushes': 3, 'plans': 2, 'seconds': None}    # 3 per box, 1 box
+        assert task['budget'] == {'pushes': 3, 'plans': 2, 'seconds': None}    # 3 per box, 1 box, above the 2
         assert task['boxes_placed'] == int(task['success'])                  # one box: placed iff solved
         assert 0 <= task['pushes'] <= 3 and task['end'] in ('done', 'push_budget', 'no_plan', 'timeout',
                                                               'object_left_workspace')
@@ -47,7 +47,7 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     table = (merged / 'plan_benchmark.md').read_text()
     assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table and ' of 1 |' in table
     assert '--first-seed 3' in table and '--steer 0.5' in table and '--pushes-per-box 3' in table
-    assert 'at most 3 pushes per box, 2 plans' in table
+    assert 'at most 3 pushes per box (at least 2), 2 plans' in table
     again = tmp_path / 'again'                      # a merged report merges on, run by run
     assert plan_benchmark.main(['--merge', str(merged), runs[0], '--out', str(again)]) == 0
     result = json.loads((again / 'plan_benchmark.json').read_text())

@@ -583,7 +583,7 @@ def test_session_push_budget_scales_with_the_boxes_the_task_places(boxes):
              'yellow': GoalRegion('yellow', -0.17, -0.17, -0.08, -0.08)}
     task = Task(dict(list(goals.items())[:boxes]))
     session = PlanningSession(_ToySession(), task, NAMES, RRTConfig(max_samples=3000, seed=0),
-                              MPCConfig(max_replans=3), budget=BudgetConfig(max_pushes=100, pushes_per_box=2,
+                              MPCConfig(max_replans=3), budget=BudgetConfig(max_pushes=0, pushes_per_box=2,
                                                                             plans_per_box=4))
     assert (session.budget.pushes, session.budget.plans, session.budget.seconds) == (2 * boxes, 4 * boxes, None)
     assert session.controller.cfg.max_replans == 4 * boxes
