@@ -107,7 +107,7 @@ def run_variant(cfg: AutoencoderConfig, dense: bool, frames: list[SceneFrame], s
     """Time ``warmup + steps`` training steps of a fresh model; medians over the timed steps."""
     torch.manual_seed(seed)
     model = CompositionalAutoencoder(cfg).to(device).train()
-    optimizer = make_optimizer(model)
+    optimizer = make_optimizer(model, cfg.learning_rate)
     rng = np.random.default_rng(seed)
     nerf_points: list[int] = []
     hook = model.nerf.register_forward_pre_hook(lambda _m, inputs: nerf_points.append(int(inputs[0].shape[0])))

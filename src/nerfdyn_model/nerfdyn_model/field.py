@@ -112,8 +112,6 @@ class VolumeField(nn.Module):
         self.density_shift = cfg.volume_density_shift
         self.register_buffer('half_extent', torch.tensor(cfg.volume_extent) / 2, persistent=False)
         self.fast_path = True                           # False: the plain transposed convolutions everywhere
-        self._phase_key: tuple | None = None           # the last layer's phase weights, for inference
-        self._phase_weight: Tensor | None = None
 
     def decode(self, z: Tensor, density_only: bool = False) -> Tensor:
         """(m, k) latents → (m, 4, D, H, W) raw volumes (channel 0: density, 1-3: color), or with
@@ -123,8 +121,10 @@ class VolumeField(nn.Module):
         (``transposed_conv_by_phases``, channels-last): the same values up to float rounding, 3× faster on
         CPU for this layer without gradients (which costs the most of the decode there) and ~1.8× with
         them (forward + backward). Without gradients (planning, rendering, evaluation) the hidden layers
-        run channels-last too (bit-identical, up to 1.6× faster from 16 objects on) and the phase weights
-        are kept between calls. ``fast_path = False``: plain transposed convolutions throughout."""
+        run channels-last too (bit-identical, up to 1.6× faster from 16 objects on). The phase weights are
+        made from the layer's weights at every call (~0.1 ms; a cache keyed on the tensor's version goes
+        stale under fused Adam, which updates in place without bumping it). ``fast_path = False``: plain
+        transposed convolutions throughout."""
         h = F.leaky_relu(self.project(z), 0.2).reshape(len(z), self.channels[0], *self.base)
         inference = self.fast_path and not torch.is_grad_enabled()
         if inference:   # the same values; oneDNN's transposed convolutions run faster on it for many objects
@@ -135,13 +135,8 @@ class VolumeField(nn.Module):
         channels = slice(0, 1) if density_only else slice(None)
         if not self.fast_path:
             return F.conv_transpose3d(h, last.weight[:, channels], last.bias[channels], stride=2, padding=1)
-        if not inference:   # phase weights rebuilt each call, so that gradients reach the layer's own
-            return transposed_conv_by_phases(h.contiguous(memory_format=torch.channels_last_3d),
-                                             phase_weight(last.weight[:, channels]), last.bias[channels])
-        key = (channels.stop, last.weight.data_ptr(), last.weight._version, last.weight.dtype)
-        if self._phase_key != key:                     # new weights (trained, loaded, moved): convert again
-            self._phase_key, self._phase_weight = key, phase_weight(last.weight[:, channels])
-        return transposed_conv_by_phases(h, self._phase_weight, last.bias[channels])
+        return transposed_conv_by_phases(h.contiguous(memory_format=torch.channels_last_3d),
+                                         phase_weight(last.weight[:, channels]), last.bias[channels])
 
     def _read(self, volumes: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
         """Raw trilinear reads (m, C, P) of volumes (m, C, D, H, W) at object-frame points x (m, P, 3), and

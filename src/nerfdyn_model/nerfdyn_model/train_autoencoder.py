@@ -107,10 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_optimizer(model: torch.nn.Module) -> torch.optim.Optimizer:
-    """Adam at the config's rate, fused: one kernel over all tensors (2.5 against 16.6 ms a step for the
+def make_optimizer(model: torch.nn.Module, learning_rate: float) -> torch.optim.Optimizer:
+    """Adam, fused: one kernel over all tensors (2.5 against 16.6 ms a step for the
     ``cpu`` model's 3.8 M weights on one EPYC core; the same update up to rounding)."""
-    return torch.optim.Adam(model.parameters(), lr=model.cfg.learning_rate, fused=True)
+    return torch.optim.Adam(model.parameters(), lr=learning_rate, fused=True)
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     held = [frames[i] for i in order[:args.holdout_frames]]
     train = [frames[i] for i in order[args.holdout_frames:]] or frames
     model.to(device)
-    optimizer = make_optimizer(model)
+    optimizer = make_optimizer(model, cfg.learning_rate)
     floor = args.final_lr_fraction
     scene_cfg = replace(cfg, rays_per_step=cfg.rays_per_step // cfg.scenes_per_step)
 

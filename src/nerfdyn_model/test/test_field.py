@@ -211,10 +211,21 @@ def test_the_inference_decode_equals_the_training_one_and_follows_new_weights(ma
         torch.testing.assert_close(field.decode(z), trained, rtol=1e-4, atol=1e-5)
         torch.testing.assert_close(field.decode(z, density_only=True), trained[:, :1], rtol=1e-4, atol=1e-5)
         torch.testing.assert_close(field.density(x, z), field(x, z)[0], rtol=1e-4, atol=1e-5)
-        field.up[-1].weight.mul_(2.0)                            # an optimizer step, a load, ...
+        field.up[-1].weight.mul_(2.0)                            # a load, an in-place edit, ...
         again = field.decode(z)
     torch.testing.assert_close(again, field.decode(z).detach(), rtol=1e-4, atol=1e-5)
     assert not torch.allclose(again, trained, atol=1e-3)
+    # a fused Adam step (what train_autoencoder takes) updates in place without bumping the tensor's version
+    from nerfdyn_model.train_autoencoder import make_optimizer
+
+    optimizer = make_optimizer(field, cfg.learning_rate)
+    before = field.decode(z).detach()
+    ((field.decode(z) - 1.0) ** 2).mean().backward()
+    optimizer.step()
+    with torch.no_grad():
+        stepped = field.decode(z)
+    torch.testing.assert_close(stepped, field.decode(z).detach(), rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(stepped, before, atol=1e-6), 'the inference decode follows the optimizer step'
 
 
 def test_the_training_decode_by_phases_has_the_plain_layers_gradients(make_config):
