@@ -139,10 +139,10 @@ def _start_planner(graph, dynamics: Path, *extra: str):
     return planner
 
 
-def _check_commands(cell: Cell) -> None:
+def _check_commands(commands: list[Command]) -> None:
     """Every command: frame world, finite, in the workspace, at push height, <= 2 cm from the previous one."""
     previous = None
-    for c in cell.commands:
+    for c in commands:
         assert c.frame == 'world' and np.all(np.isfinite(c.xyz)), c
         assert np.all(np.abs(c.xyz[:2]) <= HALF + EPS) and abs(c.xyz[2] - PUSH_HEIGHT) <= EPS, c
         if previous is not None:
@@ -201,7 +201,7 @@ def test_planner_commands_are_safe_and_enable_pauses_and_resumes(ros_graph, grap
     resumed = cell.commands[n]
     assert resumed.stamp > on
     assert math.hypot(*(resumed.xyz[:2] - cell.pusher_at(resumed.arrival)[:2])) <= STEP + EPS
-    _check_commands(cell)
+    _check_commands(cell.commands)
     graph_client.spin_for(1.2)                      # one more sim_node diagnostics
     assert _sim_rejected(cell) == 0, cell.sim[-1]
     # diagnostics come at 1 Hz: wait for one that counts every command received so far
@@ -279,7 +279,7 @@ def test_a_muted_camera_pauses_the_planner_until_it_returns(ros_graph, graph_cli
     assert any(s != PlannerState.PAUSED for s in cell.states()[-3:])
     resumed = cell.commands[n]
     assert math.hypot(*(resumed.xyz[:2] - cell.pusher_at(resumed.arrival)[:2])) <= STEP + EPS
-    _check_commands(cell)
+    _check_commands(cell.commands)
     assert _sim_rejected(cell) == 0, cell.sim[-1]
     print(f'test 3: {len(cell.commands)} commands, {time.monotonic() - t0:.1f} s')
 
@@ -383,7 +383,7 @@ def test_rogue_labels_are_rejected_and_planning_keeps_its_budget(ros_graph, grap
     m = model_status[-1]
     assert int(m['errors_label_values']) > 0 and m['errors_encode_failed'] == '0' and m['errors_no_objects'] == '0', m
     assert all(peak[k] <= baseline[k] + 150.0 for k in peak), (baseline, peak)
-    _check_commands(cell)
+    _check_commands(cell.commands)
     _check_markers(markers, cell)
     for proc in (planner, model, record):
         assert proc.stop() == 0 and 'Traceback' not in proc.log(), proc.log()
