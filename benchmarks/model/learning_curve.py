@@ -42,6 +42,8 @@ LEVERS: dict[str, dict] = {
 SCHEDULES: dict[str, tuple[str, list[str]]] = {
     'volume_silhouette_cooldown': ('volume_silhouette', ['--decay-from-cpu-minutes', '40',
                                                          '--final-lr-fraction', '0.05']),
+    'volume_silhouette_phi_local_cooldown': ('volume_silhouette_phi_local', ['--decay-from-cpu-minutes', '100',
+                                                                             '--final-lr-fraction', '0.05']),
 }
 
 
