@@ -76,8 +76,9 @@ class FeatureEncoder(nn.Module):
         """y at points (N, 3) each read for one object ``wanted`` (N,): the mean of E over the views whose
         label there is that object, (N, n_o) (0 where none is), and how many views that is, (N,).
 
-        ``object_features`` of ``forward(..., wanted=wanted)`` without its (V, N, n_o) tensor: E runs on
-        the seen pairs and an index_add sums them per point (a third of a training step less on a CPU)."""
+        What ``object_features`` gives for one object from ``forward(..., every_pair=True)`` at its points,
+        without a (V, N, n_o) tensor: E runs on the seen pairs only and an index_add sums them per point (a
+        third of a training step less on a CPU)."""
         rgb, coords, lab = self._inputs(images, labels, projections, points)
         seen = lab == wanted
         view, point = seen.nonzero(as_tuple=True)
