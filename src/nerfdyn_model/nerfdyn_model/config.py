@@ -134,9 +134,10 @@ PAPER = AutoencoderConfig(
 )
 CPU_MLP = AutoencoderConfig()
 # what learns best on two CPU cores at equal CPU time (benchmarks/model/learning_curve.py): Φ on a grid
-# around each object, the volume decoder, the per-object silhouette loss and rays off the objects
-CPU = replace(CPU_MLP, name='cpu', phi_input='object_centered', decoder='volume', silhouette_weight=0.1,
-              background_rays=0.1)
+# around each object (16 x 16 x 10 cm: 0.5 cm voxels where the workspace's would be 1.25 cm), the volume
+# decoder, the per-object silhouette loss and rays off the objects
+CPU = replace(CPU_MLP, name='cpu', phi_input='object_centered', phi_extent=(0.16, 0.16, 0.1), decoder='volume',
+              silhouette_weight=0.1, background_rays=0.1)
 CONFIGS = {'paper': PAPER, 'cpu': CPU, 'cpu_mlp': CPU_MLP}
 
 

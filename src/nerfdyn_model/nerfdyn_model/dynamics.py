@@ -42,6 +42,12 @@ class DynamicsConfig:
     predicts the pushed boxes' motion with 1.44 cm error (staying still: 1.80 cm), with the pusher's
     motion added 0.94 cm.
 
+    ``pushed_only`` (a departure, with ``quasi_static``): a node is updated only once it has an incoming
+    edge from the pusher or from a node already updated in this step — a chain of contacts from the pusher.
+    The paper updates every node with any incoming edge, so two boxes resting against each other, far from
+    the pusher, are updated at every step, and the GNN's error on that contact (millimeters per step) makes
+    them creep in every prediction; under quasi-static pushing nothing moves that the pusher does not reach.
+
     ``occupancy_threshold``: the shipped cpu autoencoder's density is soft, so κ = 2 (its default)
     gives grids 3x the true box volume whose neighbours nearly always overlap; at κ = 20 the grids
     hold about the boxes' true volume (71 voxels against ~77) with the same center-of-mass error.
@@ -54,6 +60,8 @@ class DynamicsConfig:
     message_steps: int = 3                          # L
     adjacency: str = 'estimated'
     quasi_static: bool = True
+    pushed_only: bool = False                       # quasi-static: move only nodes a chain of edges links to
+                                                    # the pusher (see below); False: any incoming edge (paper)
     occupancy_threshold: float = 20.0               # κ for occupancy grids and centers of mass (see below)
     train_dilation: int = 1                         # box-kernel radius (voxels) for training and 'once'
     inference_dilation: int = 0                     # for 'estimated' at inference (paper: none)
@@ -180,7 +188,8 @@ class PropagationNetwork(nn.Module):
                 learns that an object without contacts stays put — the 'no quasi-static' ablation).
         Returns:
             latents (B, m, k), centers (B, m, 3) at t+1, and ``touched`` (B, m) bool: nodes with an
-            incoming edge at some message-passing step (the others are unchanged when quasi-static).
+            incoming edge (``pushed_only``: from a moving node) at some message-passing step (the others
+            are unchanged when quasi-static).
         """
         cfg = self.cfg
         quasi_static = cfg.quasi_static if quasi_static is None else quasi_static
@@ -205,7 +214,8 @@ class PropagationNetwork(nn.Module):
             else:
                 raise ValueError("adjacency or adjacency_fn is needed unless adjacency='dense'")
             A = A & free.unsqueeze(2)                                                   # controlled node fixed
-            has_edge = A.any(dim=2)
+            # an edge starts a node moving if any (pushed_only: one from the pusher or a node it moved)
+            has_edge = (A & changed.unsqueeze(1)).any(dim=2) if cfg.pushed_only else A.any(dim=2)
             touched = touched | has_edge
             update = free & (touched if quasi_static else torch.ones_like(free))
             if not update.any():

@@ -23,6 +23,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     'full': ('full', {}),
     'A_once_dilated': ('full', {'adjacency': 'once'}),
     'no_quasi_static': ('full', {'quasi_static': False}),
+    'pushed_only': ('full', {'pushed_only': True}),
     'dense_A': ('dense', {}),
 }
 

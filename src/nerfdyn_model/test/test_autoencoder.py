@@ -20,6 +20,7 @@ def test_named_configs_construct():
     assert set(CONFIGS) == {'paper', 'cpu', 'cpu_mlp'}
     cpu = named_config('cpu')
     assert (cpu.decoder, cpu.phi_input, cpu.silhouette_weight) == ('volume', 'object_centered', 0.1)
+    assert cpu.phi_extent == (0.16, 0.16, 0.1)
     assert named_config('cpu_mlp').decoder == 'mlp'
     paper = named_config('paper')
     assert (paper.name, paper.feature_dim, paper.latent_dim, paper.phi_channels) == ('paper', 64, 64, (128, 128, 128))

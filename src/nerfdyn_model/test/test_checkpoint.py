@@ -218,3 +218,11 @@ def test_inconsistent_config_lengths(saved, tmp_path):
     torch.save(payload, bad)
     with pytest.raises(CheckpointError, match='phi_channels'):
         load_checkpoint(bad)
+
+
+def test_shipped_autoencoder_is_the_named_cpu_config():
+    """The shipped weights carry the config `--config cpu` trains, field for field (no hidden overrides)."""
+    from nerfdyn_model.config import AutoencoderConfig, named_config
+
+    path = ckpt.PACKAGE_MODELS / 'default' / 'autoencoder.pt'
+    assert AutoencoderConfig.from_dict(ckpt._read_payload(path, ckpt.FORMAT)['config']) == named_config('cpu')

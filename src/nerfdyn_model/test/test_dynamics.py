@@ -69,6 +69,20 @@ def test_quasi_static_rule_keeps_isolated_latents_bit_identical():
     assert not torch.equal(z_nq[:, 2:], graph.latents[:, 2:])  # without the rule the GNN moves them
 
 
+def test_pushed_only_moves_what_a_chain_of_contacts_from_the_pusher_reaches():
+    """Pusher 0 touches box 1, box 1 touches box 2; boxes 3 and 4 rest against each other, apart."""
+    graph = _graph(m=5)
+    A = torch.zeros(2, 5, 5, dtype=torch.bool)
+    for i, j in ((0, 1), (1, 2), (3, 4)):
+        A[:, i, j] = A[:, j, i] = True
+    z, c, touched = _net(pushed_only=True)(graph, adjacency=A)
+    assert touched[:, 1:3].all() and not touched[:, 3:].any()
+    assert not torch.equal(z[:, 2], graph.latents[:, 2])                  # two contacts from the pusher
+    assert torch.equal(z[:, 3:], graph.latents[:, 3:]) and torch.equal(c[:, 3:], graph.centers[:, 3:])
+    z_paper, _, touched_paper = _net()(graph, adjacency=A)                # the paper's rule: any edge
+    assert touched_paper[:, 1:].all() and not torch.equal(z_paper[:, 3:], graph.latents[:, 3:])
+
+
 def test_controlled_node_is_held_fixed():
     graph = _graph()
     for adjacency in ('estimated', 'once', 'dense'):

@@ -327,6 +327,11 @@ class LatentRRT:
             tangent = -tangent                              # the way that leads behind it
         return tangent + max(clear - dist, 0.0) / clear * r / dist
 
+    @staticmethod
+    def _toward_border(violation: float, parent_violation: float) -> bool:
+        """Whether a child with this border violation (m) pushes objects (further) toward the border."""
+        return violation > parent_violation + 1e-4
+
     def _step_along(self, direction: np.ndarray) -> np.ndarray | None:
         """(2,) a move of at most ``step`` along ``direction`` (2,); None if it has no direction."""
         norm = np.linalg.norm(direction)
@@ -422,7 +427,7 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             for n, r in enumerate(live):
-                if violation[n] > r.violation + 1e-4:       # pushes an object toward the border
+                if self._toward_border(violation[n], r.violation):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -561,7 +566,7 @@ class LatentRRT:
             child that pushes an object (further) toward the border is pruned (False); one whose parent
             is already there (the observation) may still move it back."""
             nonlocal N, solved_at
-            if v > violation[par] + 1e-4:
+            if self._toward_border(v, violation[par]):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
