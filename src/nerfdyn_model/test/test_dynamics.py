@@ -81,6 +81,10 @@ def test_pushed_only_moves_what_a_chain_of_contacts_from_the_pusher_reaches():
     assert torch.equal(z[:, 3:], graph.latents[:, 3:]) and torch.equal(c[:, 3:], graph.centers[:, 3:])
     z_paper, _, touched_paper = _net()(graph, adjacency=A)                # the paper's rule: any edge
     assert touched_paper[:, 1:].all() and not torch.equal(z_paper[:, 3:], graph.latents[:, 3:])
+    one_box = _graph(m=2)                                                  # pusher + one box: the same rule
+    A2 = torch.ones(2, 2, 2, dtype=torch.bool) & ~torch.eye(2, dtype=torch.bool)
+    for a, b in zip(_net(pushed_only=True)(one_box, adjacency=A2), _net()(one_box, adjacency=A2), strict=True):
+        assert torch.equal(a, b)
 
 
 def test_controlled_node_is_held_fixed():
