@@ -406,9 +406,10 @@ def test_footprint_radii_of_the_shipped_model_match_the_boxes(bag):
     state = wm.encode_frame(frame)
     radii = wm.footprint_radii(state)
     a = state.pusher
+    boxes = [i for i in range(len(radii)) if i != a]
     assert 0.005 < radii[a] < 0.03
-    assert all(radii[i] > radii[a] for i in range(len(radii)) if i != a)
-    assert all(0.015 < r < 0.07 for r in radii)
+    assert all(radii[a] < radii[i] for i in boxes)
+    assert all(0.015 < radii[i] < 0.07 for i in boxes)             # the pusher's may be under 1.5 cm
 
 
 def test_the_volume_decoders_fast_path_predicts_what_the_plain_path_does(frames, make_config):
