@@ -222,7 +222,6 @@ def test_inconsistent_config_lengths(saved, tmp_path):
 
 def test_shipped_autoencoder_is_the_named_cpu_config():
     """The shipped weights carry the config `--config cpu` trains, field for field (no hidden overrides)."""
-    from nerfdyn_model.config import AutoencoderConfig, named_config
+    from nerfdyn_model.config import named_config
 
-    path = ckpt.PACKAGE_MODELS / 'default' / 'autoencoder.pt'
-    assert AutoencoderConfig.from_dict(ckpt._read_payload(path, ckpt.FORMAT)['config']) == named_config('cpu')
+    load_checkpoint(ckpt.default_checkpoint(), expect=named_config('cpu'))   # CheckpointError lists any difference

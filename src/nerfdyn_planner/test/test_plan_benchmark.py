@@ -7,10 +7,8 @@ import json
 import pytest
 import torch
 
-from nerfdyn_model.checkpoint import PACKAGE_MODELS
+from nerfdyn_model.checkpoint import default_dynamics_checkpoint
 from nerfdyn_planner import plan_benchmark
-
-SHIPPED = PACKAGE_MODELS / 'default'
 
 
 @pytest.fixture
@@ -28,7 +26,7 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
                 '--max-seconds', '2', '--max-pushes', '2', '--pushes-per-box', '3', '--max-cycles', '4',
                 '--max-replans', '2', '--steer', '0.5', '--trace', '--quiet', '--out', str(out)]
         if config == 'full':                        # models named on the command line reach the merged table
-            argv += ['--dynamics-full', str(SHIPPED / 'dynamics_full.pt')]
+            argv += ['--dynamics-full', str(default_dynamics_checkpoint())]
         assert plan_benchmark.main(argv) == 0
         result = json.loads((out / 'plan_benchmark.json').read_text())
         task = result['tasks'][0]
@@ -52,7 +50,7 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     table = (merged / 'plan_benchmark.md').read_text()
     assert '| full | 1 | 1 |' in table and '| control_tree | 1 | 1 |' in table and ' of 1 |' in table
     assert '--first-seed 3' in table and '--steer 0.5' in table and '--pushes-per-box 3' in table
-    assert f"--dynamics-full {SHIPPED / 'dynamics_full.pt'}" in table
+    assert f'--dynamics-full {default_dynamics_checkpoint()}' in table
     assert 'at most 3 pushes per box (at least 2), 2 plans' in table
     again = tmp_path / 'again'                      # a merged report merges on, run by run
     assert plan_benchmark.main(['--merge', str(merged), runs[0], '--out', str(again)]) == 0
