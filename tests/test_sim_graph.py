@@ -183,6 +183,32 @@ def test_reset_service_samples_a_new_scene(ros_graph, graph_client):
     assert scenes[-1]['seed'] == 4 and scenes[-1]['objects'] != scenes[0]['objects']
 
 
+def test_replay_waits_for_a_subscriber_on_each_named_topic(ros_graph, graph_client, tmp_path):
+    """--wait-topics: a subscriber on another bag topic does not start the replay; the named topic's
+    subscriber, which comes 2 s later, gets every frame. A topic not in the bag is an error."""
+    generate(DatagenConfig(out=str(tmp_path / 'data'), num_objects=2, episodes=1, seed=2, width=32, height=32,
+                           max_steps=6), progress=False)
+    bag = tmp_path / 'data' / 'episode_00000'
+    frames = len(load_episode(bag).frames)
+    node = graph_client.node
+    early, late = [], []
+    node.create_subscription(Image, '/cam0/image_raw', early.append, qos_profile_sensor_data)
+    replay = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--wait-for-subscriber', '30',
+                             '--wait-topics', '/cam2/image_raw', '--delay', '0.3')
+    graph_client.spin_for(2.0)
+    assert early == [] and replay.running(), replay.log()
+    node.create_subscription(Image, '/cam2/image_raw', late.append, qos_profile_sensor_data)
+    graph_client.spin_until(lambda: len(late) >= frames or not replay.running(), 30, 'replay')
+    graph_client.spin_for(0.3)
+    assert replay.popen.wait(10) == 0, replay.log()
+    assert len(late) == frames, (len(late), frames)
+    wrong = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--wait-for-subscriber', '1',
+                            '--wait-topics', '/cam9/image_raw')
+    assert wrong.popen.wait(30) == 1 and '/cam9/image_raw: not published from this bag' in wrong.log()
+    usage = ros_graph.start('nerfdyn_sim', 'replay', str(bag), '--wait-topics', '/cam2/image_raw')
+    assert usage.popen.wait(30) == 2 and 'needs --wait-for-subscriber' in usage.log()
+
+
 def test_replay_publishes_a_bag_with_its_timing(ros_graph, graph_client, tmp_path):
     generate(DatagenConfig(out=str(tmp_path / 'data'), num_objects=2, episodes=1, seed=1, width=32, height=32,
                            max_steps=8), progress=False)

@@ -18,6 +18,9 @@ callback short, and ignores every later signal — until the process is gone: Py
 the default action while the interpreter tears down (DDS threads, modules), and a late SIGINT there would
 kill the node with -2, so ``run_node`` returns with both signals ignored (it is a process's ``main``).
 
+A node that ignores both signals anyway (a library call that never returns) is SIGKILLed by its launcher, which
+first sends SIGUSR1: ``run_node`` has every thread's stack written to stderr then, so the log says where it hung.
+
 ``GuardedPublisher``: the context goes down (from rclpy's signal handler) while a timer or subscription
 callback, or a worker thread, may be about to publish; that publish raises ``RCLError: Failed to publish:
 publisher's context is invalid``. A guarded publisher sends nothing once the context is down, and swallows
@@ -27,6 +30,9 @@ that error (and ``InvalidHandle``, a publisher already destroyed) only then.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import faulthandler
+import io
 import signal
 import sys
 import threading
@@ -44,6 +50,8 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.utilities import get_default_context, remove_ros_args
+
+from nerfdyn_common.processes import STACK_DUMP_SIGNAL
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # What rclpy raises when it is used while (or after) its context goes down, or on a destroyed entity.
@@ -161,6 +169,17 @@ def parse_node_arguments(prog: str, description: str, parameters: Mapping[str, t
     parser.parse_args(remove_ros_args(list(argv))[1:])
 
 
+def watch_for_stack_dump_requests() -> None:
+    """Every thread's Python stack to stderr on ``STACK_DUMP_SIGNAL`` (SIGUSR1), from C, so even a
+    main thread stuck inside a library call answers: what a launcher asks before it SIGKILLs a node that
+    ignored SIGINT and SIGTERM. Main thread only; elsewhere (or where stderr has no file) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    # no real file behind stderr (a test's capture): no dump
+    with contextlib.suppress(AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        faulthandler.register(STACK_DUMP_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+
+
 def run_node(factory: Callable[[], Node], *, prog: str, description: str,
              parameters: Mapping[str, tuple] | None = None, argv: Sequence[str] | None = None,
              startup_errors: tuple[type[Exception], ...] = ()) -> int:
@@ -170,6 +189,7 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
     """
     argv = list(sys.argv if argv is None else argv)
     parse_node_arguments(prog, description, parameters or {}, argv)
+    watch_for_stack_dump_requests()
     node: Node | None = None
     with StopSignals(restore=False) as stop:
         try:

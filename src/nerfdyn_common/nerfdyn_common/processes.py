@@ -98,6 +98,38 @@ def _live_group_members(pgid: int) -> list[int] | None:
     return members
 
 
+# A nerfdyn node writes every thread's Python stack to its stderr on this signal (node_runner registers it):
+# a process about to be SIGKILLed for ignoring the stop signals gets it first, so its log says where it hung.
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+def catches_signal(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (its /proc SigCgt mask); False if unknown."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('SigCgt:'):
+                return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
+def dump_stacks(popen: subprocess.Popen, settle: float = 0.5) -> bool:
+    """Ask a still-running ``popen`` that catches ``STACK_DUMP_SIGNAL`` for its stacks; True if asked.
+
+    Only a process with a handler is sent the signal (its default action would kill it); ``settle``
+    seconds let it write the dump before whatever comes next.
+    """
+    if popen.poll() is not None or not catches_signal(popen.pid, STACK_DUMP_SIGNAL):
+        return False
+    try:
+        os.kill(popen.pid, STACK_DUMP_SIGNAL)
+    except ProcessLookupError:
+        return False
+    time.sleep(settle)
+    return True
+
+
 def kill_group_leftovers(popen: subprocess.Popen, grace: float = 0.2) -> bool:
     """SIGKILL whatever is left alive in the group of an exited ``popen`` (helpers it spawned); True if any was.
 
@@ -128,6 +160,7 @@ class StopOutcome:
     returncode: int | None                          # None: still running after SIGKILL's wait
     signals: list[int] = field(default_factory=list)  # the signals sent to its group, in order
     leftovers_killed: bool = False                  # members of its group outlived it and were SIGKILLed
+    stacks_dumped: bool = False                     # it was asked for its stacks (STACK_DUMP_SIGNAL) before SIGKILL
 
     @property
     def killed(self) -> bool:
@@ -139,7 +172,8 @@ def stop_groups(popens: Sequence[subprocess.Popen],
                 kill_wait: float = 5.0, kill_leftovers: bool = False, hurry: threading.Event | None = None,
                 on_escalate=None, poll_s: float = 0.02) -> list[StopOutcome]:
     """Stop several process groups together: each ``(signal, timeout)`` step goes to every group still
-    running, then waits up to ``timeout`` for all of them; whatever survives every step gets SIGKILL.
+    running, then waits up to ``timeout`` for all of them; whatever survives every step gets SIGKILL (a
+    nerfdyn node is first asked for its threads' stacks, ``dump_stacks``, which land in its log).
 
     All groups share each step's wait, so stopping N processes takes one timeout, not N. ``hurry`` (set by a
     second Ctrl-C, say) cuts the current wait short and is cleared. ``on_escalate(sig, popens)`` is called
@@ -163,6 +197,11 @@ def stop_groups(popens: Sequence[subprocess.Popen],
             break
         if k > 0 and on_escalate is not None:
             on_escalate(sig, [popens[i] for i in pending])
+        if sig == signal.SIGKILL:
+            for i in pending:
+                outcomes[i].stacks_dumped = dump_stacks(popens[i], settle=0.0)
+            if any(outcomes[i].stacks_dumped for i in pending):
+                time.sleep(0.5)                    # let them write where they hang before they die
         for i in pending:
             if signal_group(popens[i], sig):
                 outcomes[i].signals.append(sig)

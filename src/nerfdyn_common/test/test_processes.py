@@ -5,12 +5,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 
 import pytest
 
-from nerfdyn_common.processes import Proc, start_in_group, stop_groups
+from nerfdyn_common.processes import STACK_DUMP_SIGNAL, Proc, catches_signal, start_in_group, stop_groups
 
 POLITE = 'trap "exit 0" INT; while :; do sleep 0.05; done'      # exits 0 on SIGINT
 DEAF = 'trap "" INT; while :; do sleep 0.05; done'              # SIGINT ignored, SIGTERM kills
@@ -61,3 +62,38 @@ def test_stop_groups_hurry_cuts_the_wait_short(tmp_path):
     t0 = time.monotonic()
     [outcome] = stop_groups([p.popen], [(signal.SIGINT, 30.0)], kill_wait=5.0, hurry=hurry)
     assert time.monotonic() - t0 < 3 and outcome.killed and not hurry.is_set()
+
+
+HUNG_NODE = '''
+import signal, sys, time
+from nerfdyn_common.node_runner import watch_for_stack_dump_requests
+watch_for_stack_dump_requests()
+for s in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(s, signal.SIG_IGN)
+def stuck_in_a_library_call():
+    print('ready', flush=True)
+    while True:
+        time.sleep(0.05)
+stuck_in_a_library_call()
+'''
+
+
+def test_a_node_killed_for_ignoring_the_stop_signals_leaves_its_stacks_in_its_log(tmp_path):
+    """A process that ignores SIGINT and SIGTERM but registered the stack dump: before the SIGKILL it is
+    asked for its stacks, and its log names the function it hung in. A shell, which has no handler for
+    the dump signal, is not sent it (its default action would kill it)."""
+    log = tmp_path / 'hung.log'
+    popen = start_in_group([sys.executable, '-c', HUNG_NODE], stdout=open(log, 'wb'),  # noqa: SIM115
+                           stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 30
+    while 'ready' not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert catches_signal(popen.pid, STACK_DUMP_SIGNAL)
+    [outcome] = stop_groups([popen], [(signal.SIGINT, 0.3), (signal.SIGTERM, 0.3)], kill_wait=5.0)
+    assert outcome.killed and outcome.stacks_dumped
+    text = log.read_text()
+    assert 'stuck_in_a_library_call' in text and 'Current thread' in text, text
+    shell = sh(DEAF, tmp_path, 'shell')
+    assert not catches_signal(shell.pid, STACK_DUMP_SIGNAL)
+    [outcome] = stop_groups([shell.popen], [(signal.SIGINT, 0.2)], kill_wait=5.0)
+    assert outcome.killed and not outcome.stacks_dumped

@@ -27,7 +27,7 @@ CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
-               'shortcut')
+               'shortcut', 'border_slack')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
@@ -233,6 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: RRTConfig's")
     p.add_argument('--shortcut', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: straighten the plan's free-space pusher moves; default: RRTConfig's")
+    p.add_argument('--border-slack', type=float,
+                   help='LS-RRT: with objects observed past the border margin, nodes may have this much (m) more '
+                        "summed border violation than the observation (0: never more than the parent's); "
+                        "default: RRTConfig's")
     p.add_argument('--place-pusher', action=argparse.BooleanOptionalAction,
                    help="put the pusher node where the robot has it, not where the images put it; default: "
                         "PlanningSession's (on)")
@@ -276,6 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', default=str(DEFAULT_OUT), help='folder for plan_benchmark.json / .md')
     p.add_argument('--trace', action='store_true', help='store every cycle (model vs true centers) in the JSON')
     p.add_argument('--merge', nargs='+', metavar='DIR', help='only merge the plan_benchmark.json of these runs')
+    p.add_argument('--keep-traces', choices=('all', 'failed'), default='all',
+                   help="with --merge: keep every task's trace, or only the failed tasks' ones and without the "
+                        "planned paths (plan_com_path; what the committed reports keep: a full 4-box trace is MBs)")
     p.add_argument('--quiet', action='store_true')
     return p
 
@@ -287,10 +294,28 @@ def summarize(rows: list[dict]) -> dict:
                 for n in sorted({r['objects'] for r in rows if r['config'] == c})} for c in configs}
 
 
-def merge(paths: list[str], out: Path) -> int:
-    """Combine the JSON of several runs (e.g. one per config, run in parallel) into one report."""
+def prune_traces(rows: list[dict]) -> list[dict]:
+    """The task records with the traces of successful tasks dropped and the planned paths taken out of
+    the rest (the copies only; ``rows`` is not changed)."""
+    out = []
+    for row in rows:
+        row = dict(row)
+        if 'trace' in row:
+            if row['success']:
+                del row['trace']
+            else:
+                row['trace'] = [{k: v for k, v in cycle.items() if k != 'plan_com_path'} for cycle in row['trace']]
+        out.append(row)
+    return out
+
+
+def merge(paths: list[str], out: Path, keep_traces: str = 'all') -> int:
+    """Combine the JSON of several runs (e.g. one per config, run in parallel) into one report; with
+    ``keep_traces='failed'`` only the failed tasks keep their traces (:func:`prune_traces`)."""
     loaded = [json.loads((Path(p) / 'plan_benchmark.json').read_text()) for p in paths]
     rows = [t for r in loaded for t in r['tasks']]
+    if keep_traces == 'failed':
+        rows = prune_traces(rows)
     keep = ('args', 'seconds', 'machine', 'dynamics')
     # a merged report merges again: its runs count one by one
     runs = [run for r in loaded for run in (r['runs'] if 'runs' in r else [{k: r[k] for k in keep}])]
@@ -323,7 +348,7 @@ def _argv_of(a: dict) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.merge:
-        return merge(args.merge, Path(args.out))
+        return merge(args.merge, Path(args.out), args.keep_traces)
     from nerfdyn_planner.tasks import SimulatorMissing, simulator
 
     try:

@@ -79,6 +79,11 @@ class RRTConfig:
     object_margin: float = 0.04           # children with a predicted object center closer than this (m) to the
                                           # workspace border are pruned: there the pusher has no room behind it
                                           # and the encoder's grid cuts the box (centers biased inward ~2 cm)
+    border_slack: float = 0.005           # m: when the observation already has objects past that margin, children
+                                          # may have up to this much more summed violation than the root (the model's
+                                          # jitter of an untouched box must not prune every child; 0: strict)
+    stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
+                                          # tree cannot leave its root (0: never; only the time is saved)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -86,6 +91,8 @@ class RRTConfig:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
         if not (self.contact_tolerance >= 0 and self.step_cost >= 0):
             raise ValueError('contact_tolerance and step_cost must be >= 0 (m)')
+        if not (self.border_slack >= 0 and self.stuck_expansions >= 0):
+            raise ValueError('border_slack (m) and stuck_expansions must be >= 0')
         if self.push_rollouts < 0 or self.push_rollout_steps < 1:
             raise ValueError('push_rollouts must be >= 0 and push_rollout_steps >= 1')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:
@@ -327,10 +334,17 @@ class LatentRRT:
             tangent = -tangent                              # the way that leads behind it
         return tangent + max(clear - dist, 0.0) / clear * r / dist
 
+    def _border_allowance(self, root_violation: float) -> float:
+        """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
+        there is no slack (then only the parent's counts), else the root's plus ``border_slack``."""
+        slack = self.cfg.border_slack
+        return root_violation + slack if root_violation > 0 and slack > 0 else 0.0
+
     @staticmethod
-    def _toward_border(violation: float, parent_violation: float) -> bool:
-        """Whether a child with this border violation (m) pushes objects (further) toward the border."""
-        return violation > parent_violation + 1e-4
+    def _toward_border(violation: float, parent_violation: float, allowance: float = 0.0) -> bool:
+        """Whether a child with this border violation (m) pushes objects (further) toward the border: more
+        than its parent's and than the ``allowance`` (:meth:`_border_allowance`)."""
+        return violation > max(parent_violation, allowance) + 1e-4
 
     def _step_along(self, direction: np.ndarray) -> np.ndarray | None:
         """(2,) a move of at most ``step`` along ``direction`` (2,); None if it has no direction."""
@@ -394,6 +408,7 @@ class LatentRRT:
         orders = list(itertools.permutations(outside))
         rng.shuffle(orders)
         root_violation = float(border_violation(root_com[None])[0])
+        allowance = self._border_allowance(root_violation)
         rollouts = []
         for v in range(cfg.push_rollouts):
             aims = {i: self._aim(g, root_com[i], v // len(orders)) for i, g in regions.items()}
@@ -427,7 +442,7 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             for n, r in enumerate(live):
-                if self._toward_border(violation[n], r.violation):
+                if self._toward_border(violation[n], r.violation, allowance):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -560,13 +575,14 @@ class LatentRRT:
 
         violation = np.zeros(cap)
         violation[0] = border_violation(com[:1])[0]
+        allowance = self._border_allowance(float(violation[0]))
 
         def add(state, c: np.ndarray, cost: int, dist: float, v: float, par: int, act: np.ndarray) -> bool:
             """Insert a child (its centers c (m, 2), cost, distance, border violation v) of node ``par``; a
             child that pushes an object (further) toward the border is pruned (False); one whose parent
             is already there (the observation) may still move it back."""
             nonlocal N, solved_at
-            if self._toward_border(v, violation[par]):
+            if self._toward_border(v, violation[par], allowance):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
@@ -599,7 +615,11 @@ class LatentRRT:
                         break
                     par = N - 1
                     rolled += 1
+        stuck = False
         while solved_at < 0 and cfg.max_samples > N and time.monotonic() - t0 < cfg.max_seconds:
+            if N == 1 and 0 < cfg.stuck_expansions <= pruned:
+                stuck = True                       # every child so far was pruned: the tree cannot grow
+                break
             B = min(cfg.batch, cfg.max_samples - N)
             if cfg.node_selection == 'nearest':
                 targets, pushed = self.sample_targets(com[:N], costs[:N], B, pusher, goal_cost, dists[:N])
@@ -635,6 +655,6 @@ class LatentRRT:
                  'seeded_steps': seeded, 'rollout_branch_steps': rolled,
                  'solved_by_push_rollout': bool(seeded < solved_at <= seeded + rolled),
                  'solved_by_seed': bool(0 < solved_at <= seeded),
-                 'shortcut_steps': saved, 'seconds_total': time.monotonic() - t0}
+                 'shortcut_steps': saved, 'stuck': stuck, 'seconds_total': time.monotonic() - t0}
         return PlanResult(solved_at >= 0, plan_actions, plan_com, plan_com[:, pusher], plan_states,
                           int(costs[end]), N, expansions, seconds, labels, stats)

@@ -66,12 +66,36 @@ def test_planner_options_reach_their_configs():
     args = plan_benchmark.build_parser().parse_args(
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
-         '--task-seconds-per-box', '60', '--box-order', 'nearest_first'])
+         '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
     assert (rrt.contact_tolerance, rrt.shortcut, rrt.pusher_weight) == (0.01, False, RRTConfig().pusher_weight)
+    assert rrt.border_slack == 0.01
     assert plan_benchmark._given(args, *plan_benchmark.SESSION_OPTIONS) == {'box_order': 'nearest_first'}
     # the command line a merged table prints for a run parses back to the same options
     again = plan_benchmark.build_parser().parse_args(plan_benchmark._argv_of(vars(args)))
     assert vars(again) == vars(args)
+
+
+def test_merge_keeps_only_the_failed_tasks_traces_without_planned_paths(tmp_path):
+    """``--keep-traces failed``: a solved task loses its trace, a failed one keeps every cycle but not the
+    planned paths; the default keeps everything."""
+    cycle = {'status': 'replanned', 'model_centers': {'blue': [0.0, 0.1]}, 'plan_com_path': [[[0.0, 0.1]]]}
+    committed = json.loads((plan_benchmark.DEFAULT_OUT / 'plan_benchmark.json').read_text())['tasks']
+    solved = next(t for t in committed if t['success'])
+    unsolved = next(t for t in committed if not t['success'])
+    tasks = [{**t, 'trace': [cycle, {'status': 'tracking'}]} for t in (solved, unsolved)]
+    run = tmp_path / 'run'
+    run.mkdir()
+    args = vars(plan_benchmark.build_parser().parse_args(['--objects', '1', '--tasks', '2']))
+    (run / 'plan_benchmark.json').write_text(json.dumps({'args': args, 'seconds': 1.0, 'machine': {},
+                                                         'dynamics': {}, 'tasks': tasks}))
+    for keep, out in (('all', tmp_path / 'all'), ('failed', tmp_path / 'failed')):
+        assert plan_benchmark.main(['--merge', str(run), '--keep-traces', keep, '--out', str(out)]) == 0
+    every = json.loads((tmp_path / 'all' / 'plan_benchmark.json').read_text())['tasks']
+    failed = json.loads((tmp_path / 'failed' / 'plan_benchmark.json').read_text())['tasks']
+    assert every == tasks
+    assert 'trace' not in failed[0] and failed[1]['trace'] == [{k: v for k, v in cycle.items()
+                                                                if k != 'plan_com_path'}, {'status': 'tracking'}]
+    assert json.loads((run / 'plan_benchmark.json').read_text())['tasks'] == tasks       # the run is untouched

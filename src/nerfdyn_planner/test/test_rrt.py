@@ -408,15 +408,62 @@ def test_shortcut_refuses_a_straight_line_through_an_object():
 
 
 def test_objects_are_kept_off_the_border_but_may_start_there():
-    """A disc 2.2 cm from the border (inside the 3 cm margin) and its goal along that border: the plan may
-    move it, never toward the border; a child pushing it further out is pruned."""
+    """A disc 2.2 cm from the border (inside the 4 cm margin) and its goal along that border: the plan may
+    move it, never toward the border (strict, no slack) or at most ``border_slack`` further out than observed."""
     model = ToyPushModel()
     root = _state((-0.1, 0.12), (-0.05, 0.178))
     task = Task({'blue': GoalRegion('blue', 0.02, 0.12, 0.12, 0.2)})
-    result = LatentRRT(model, task, NAMES, RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5)).plan(root)
-    assert result.solved
-    y = result.com_path[:, 1, 1]
-    assert np.all(np.diff(np.maximum(y - 0.17, 0)) <= 1e-4)      # never further beyond 0.17 than before
+    lo = np.asarray(RRTConfig().workspace_min) + RRTConfig().object_margin
+    hi = np.asarray(RRTConfig().workspace_max) - RRTConfig().object_margin
+    for slack in (0.0, RRTConfig().border_slack):
+        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, border_slack=slack)
+        result = LatentRRT(model, task, NAMES, cfg).plan(root)
+        assert result.solved
+        disc = result.com_path[:, 1]
+        beyond = (np.clip(lo - disc, 0, None) + np.clip(disc - hi, 0, None)).sum(1)   # the summed violation
+        assert beyond[0] > 0
+        if slack == 0:
+            assert np.all(np.diff(beyond) <= 1e-4)                # never further out than before
+        else:
+            assert np.all(beyond <= beyond[0] + slack + 1e-4)    # at most the slack beyond the observation
+
+
+class _DriftingToy(ToyPushModel):
+    """The toy, but the yellow disc (index 2) creeps 0.2 mm further toward +y in every step, pushed or not:
+    the jitter a learned model gives an untouched box."""
+
+    def step_batch(self, states, actions):
+        out = super().step_batch(states, actions)
+        for s in out:
+            s.com[2, 1] += 2e-4
+        return out
+
+
+def test_a_box_the_model_jitters_past_the_border_neither_freezes_nor_frees_the_search():
+    """Yellow starts past the border margin and drifts outward in the model at every step. Strict pruning
+    (no slack) prunes every child: the search stops after ``stuck_expansions`` and says so. With the
+    slack the tree grows and solves blue's task, with yellow never more than the slack further out."""
+    inner = RRTConfig().workspace_max[1] - RRTConfig().object_margin
+    root = _state((-0.12, 0.0), (-0.04, 0.0), (-0.1, inner + 0.01))
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05)})
+    strict = RRTConfig(max_samples=3000, max_seconds=30, seed=0, border_slack=0.0, stuck_expansions=64)
+    result = LatentRRT(_DriftingToy(), task, NAMES, strict).plan(root)
+    assert not result.solved and result.tree_size == 1 and result.stats['stuck']
+    assert result.expansions < 64 + strict.batch + strict.push_rollouts * strict.push_rollout_steps
+    never = replace(strict, stuck_expansions=0, max_samples=300)
+    result = LatentRRT(_DriftingToy(), task, NAMES, never).plan(root)
+    assert not result.stats['stuck'] and result.tree_size == 1 and result.expansions >= 299
+    slack = replace(strict, border_slack=0.005)
+    result = LatentRRT(_DriftingToy(), task, NAMES, slack).plan(root)
+    assert result.solved and not result.stats['stuck']
+    assert result.com_path[:, 2, 1].max() <= inner + 0.01 + 0.005 + 1e-4
+
+
+def test_border_slack_and_stuck_expansions_are_validated():
+    with pytest.raises(ValueError, match='border_slack'):
+        RRTConfig(border_slack=-0.001)
+    with pytest.raises(ValueError, match='stuck_expansions'):
+        RRTConfig(stuck_expansions=-1)
 
 
 class _PlacingToy(_ToySession):

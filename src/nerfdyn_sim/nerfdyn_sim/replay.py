@@ -104,8 +104,18 @@ class Replayer(Node):
             self.counts[topic] = 0
         return pub
 
-    def has_subscribers(self) -> bool:
-        return any(pub.get_subscription_count() > 0 for pub in self._pubs.values())
+    def published_topics(self) -> list[str]:
+        """The bag topics this replay publishes (bag names)."""
+        return sorted(self._pubs)
+
+    def unsubscribed(self, topics: list[str] | None = None) -> list[str]:
+        """The bag topics among ``topics`` (bag names; None: any bag topic) that no node subscribes to yet;
+        with ``topics`` None, [] as soon as one topic has a subscriber."""
+        if topics is None:
+            if any(pub.get_subscription_count() > 0 for pub in self._pubs.values()):
+                return []
+            return sorted(self._pubs)
+        return [t for t in topics if t not in self._pubs or self._pubs[t].get_subscription_count() == 0]
 
     def publish(self, topic: str, msgtype: str, data: bytes) -> None:
         pub = self.publisher_for(topic, msgtype)
@@ -171,7 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--delay', type=float, default=0.5,
                    help='seconds between creating the publishers and playing (discovery; default 0.5)')
     p.add_argument('--wait-for-subscriber', type=float, default=0.0, metavar='TIMEOUT',
-                   help='before playing, wait up to TIMEOUT s until some node subscribes to a bag topic')
+                   help='before playing, wait up to TIMEOUT s until some node subscribes to a bag topic (to each '
+                        'of --wait-topics, if given); then play, with a warning naming the topics still unheard')
+    p.add_argument('--wait-topics', nargs='+', metavar='TOPIC',
+                   help='with --wait-for-subscriber: the bag topics (their names in the bag, before -r) that must '
+                        'each have a subscriber, e.g. every camera image topic a mask_node reads')
     return p
 
 
@@ -183,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.clock is not None and args.clock <= 0:
         print('replay: --clock HZ must be > 0', file=sys.stderr)
+        return 2
+    if args.wait_topics and args.wait_for_subscriber <= 0:
+        print('replay: --wait-topics needs --wait-for-subscriber TIMEOUT (> 0 s)', file=sys.stderr)
         return 2
     bag = Path(args.bag)
     if not bag.exists():
@@ -209,8 +226,18 @@ def _replay(args: argparse.Namespace, bag: Path, ros_args: list[str], stop: Stop
                       if on)
         print(f'replay: playing {bag} ({len(topics)} topics, rate {args.rate:g}{how})', flush=True)
         start = time.monotonic()
-        while time.monotonic() < start + args.wait_for_subscriber and not node.has_subscribers():
-            executor.spin_once(timeout_sec=0.05)
+        unknown = sorted(set(args.wait_topics or ()) - set(node.published_topics()))
+        if unknown:
+            raise ValueError(f'--wait-topics {" ".join(unknown)}: not published from this bag (its topics: '
+                             f'{", ".join(node.published_topics())})')
+        if args.wait_for_subscriber > 0:
+            waiting = node.unsubscribed(args.wait_topics)
+            while waiting and time.monotonic() < start + args.wait_for_subscriber:
+                executor.spin_once(timeout_sec=0.05)
+                waiting = node.unsubscribed(args.wait_topics)
+            if waiting:
+                node.get_logger().warn(f'no subscriber after {args.wait_for_subscriber:g} s on '
+                                       f'{", ".join(waiting)}; playing anyway')
         spin_for(executor, start + args.delay - time.monotonic())
         while True:
             passes += 1
