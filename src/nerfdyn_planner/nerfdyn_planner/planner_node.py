@@ -130,7 +130,8 @@ PARAMETERS: dict[str, tuple] = {
                                                          'object to push', ints(1, 10_000)),
     'border_slack': (RRTConfig.border_slack, 'LS-RRT: with objects observed past the border margin, plans may '
                                              'take them this much (m, summed) further out, the model\'s jitter '
-                                             "(0 = never further than the parent node)", floats(0.0, 0.05)),
+                                             '(0 = never further than the parent node; 5 mm pushed boxes off the '
+                                             'table)', floats(0.0, 0.05)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

@@ -79,9 +79,10 @@ class RRTConfig:
     object_margin: float = 0.04           # children with a predicted object center closer than this (m) to the
                                           # workspace border are pruned: there the pusher has no room behind it
                                           # and the encoder's grid cuts the box (centers biased inward ~2 cm)
-    border_slack: float = 0.005           # m: when the observation already has objects past that margin, children
+    border_slack: float = 0.0             # m: when the observation already has objects past that margin, nodes
                                           # may have up to this much more summed violation than the root (the model's
-                                          # jitter of an untouched box must not prune every child; 0: strict)
+                                          # jitter of an untouched box then prunes fewer children; 0: only the
+                                          # parent's counts). Off: 5 mm let boxes be pushed off the table (A/B)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     seed: int = 0

@@ -61,6 +61,8 @@ def test_settings_from_parameters():
     assert s.envelope.push_height == 0.045 and s.envelope.max_observation_age_s == 1.0
     assert s.loop == LoopConfig(0.4, 2.0, 1.0, 0.005)
     assert s.budget == BudgetConfig() and s.mpc.max_failed_executions == 0      # budgets off when not given
+    assert s.rrt.border_slack == RRTConfig().border_slack                         # optional: the default
+    assert settings_from_parameters({**PARAMS, 'border_slack': 0.0}).rrt.border_slack == 0.0
     b = settings_from_parameters({**PARAMS, 'pushes_per_box': 40, 'plans_per_box': 4, 'max_task_seconds': 600,
                                   'max_failed_executions': 10})
     assert b.budget == BudgetConfig(pushes_per_box=40, plans_per_box=4, max_task_seconds=600.0)
@@ -81,6 +83,7 @@ def test_settings_from_parameters():
     ({'observation_timeout_s': 0.0}, 'observation_timeout_s'),
     ({'pushes_per_box': -2}, 'pushes_per_box'),
     ({'max_failed_executions': -1}, 'max_failed_executions'),
+    ({'border_slack': -0.001}, 'border_slack'),
 ])
 def test_bad_parameters_name_the_parameter(change, text):
     with pytest.raises(ValueError, match=text):

@@ -415,7 +415,7 @@ def test_objects_are_kept_off_the_border_but_may_start_there():
     task = Task({'blue': GoalRegion('blue', 0.02, 0.12, 0.12, 0.2)})
     lo = np.asarray(RRTConfig().workspace_min) + RRTConfig().object_margin
     hi = np.asarray(RRTConfig().workspace_max) - RRTConfig().object_margin
-    for slack in (0.0, RRTConfig().border_slack):
+    for slack in (0.0, 0.005):
         cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, border_slack=slack)
         result = LatentRRT(model, task, NAMES, cfg).plan(root)
         assert result.solved
