@@ -27,7 +27,7 @@ CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
-               'shortcut', 'border_slack')
+               'shortcut', 'border_slack', 'border_drift')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
@@ -233,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: RRTConfig's")
     p.add_argument('--shortcut', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: straighten the plan's free-space pusher moves; default: RRTConfig's")
+    p.add_argument('--border-drift', action=argparse.BooleanOptionalAction,
+                   help="LS-RRT: keep a child whose border violation grows no more than its parent's zero-action "
+                        "child's (the model's drift of resting boxes); default: RRTConfig's")
     p.add_argument('--border-slack', type=float,
                    help='LS-RRT: with objects observed past the border margin, nodes may have this much (m) more '
                         "summed border violation than the observation (0: never more than the parent's); "

@@ -83,6 +83,9 @@ class RRTConfig:
                                           # may have up to this much more summed violation than the root (the model's
                                           # jitter of an untouched box then prunes fewer children; 0: only the
                                           # parent's counts). Off: 5 mm let boxes be pushed off the table (A/B)
+    border_drift: bool = False            # keep a child whose border violation grows no more than that of its
+                                          # parent's zero-action child: the model's own drift of a resting cluster
+                                          # of boxes, which no action causes (one extra model step per such parent)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     seed: int = 0
@@ -135,6 +138,29 @@ class PlanResult:
         return {'solved': self.solved, 'cost': self.cost, 'steps': len(self.actions), 'tree_size': self.tree_size,
                 'expansions': self.expansions, 'seconds': self.seconds,
                 'expansions_per_second': self.expansions_per_second, **self.stats}
+
+
+class _DriftBaseline:
+    """The border violation of each parent's zero-action child, stepped once per parent when first asked.
+
+    Under the paper's update rule a cluster of boxes resting against each other moves in the model at every
+    step, whatever the pusher does; a child whose violation grows by no more than that drift is not pushing
+    anything toward the border (``RRTConfig.border_drift``)."""
+
+    def __init__(self, model, border_violation, enabled: bool) -> None:
+        self.model, self.border_violation, self.enabled = model, border_violation, enabled
+        self.steps = 0
+        self._cache: dict = {}
+
+    def explains(self, key, state, violation: float) -> bool:
+        """Whether the drift from ``state`` (cached under ``key``) reaches ``violation`` (m)."""
+        if not self.enabled:
+            return False
+        if key not in self._cache:
+            child = self.model.step_batch([state], torch.zeros(1, 2))[0]
+            self.steps += 1
+            self._cache[key] = float(self.border_violation(child.com[None, :, :2].cpu().numpy())[0])
+        return violation <= self._cache[key] + 1e-4
 
 
 def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -382,7 +408,7 @@ class LatentRRT:
         return region.center + self.rng.uniform(-0.3, 0.3, 2) * region.size
 
     def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int,
-                      deadline: float = np.inf):
+                      deadline: float = np.inf, drift: _DriftBaseline | None = None):
         """Greedy push sequences rolled out in the model from ``root``, for seeding the tree.
 
         Each of ``push_rollouts`` variants takes the objects outside their regions in one order (all
@@ -393,7 +419,7 @@ class LatentRRT:
         the task, pushes an object toward the border, makes no progress for 20 steps on one object or
         leaves the pusher no move. All live variants step in one batched model call, for at most
         ``push_rollout_steps`` steps per object to push, within ``budget`` expansions and until
-        ``deadline`` (``time.monotonic()``).
+        ``deadline`` (``time.monotonic()``); ``drift``: the border rule's drift baseline, if any.
 
         Returns: the branch of the variant that solved the task in the fewest steps, else of the one that
         ended nearest the goals — (actions (T, 2), states (T), centers (T, m, 2), costs (T), dists (T),
@@ -443,7 +469,8 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             for n, r in enumerate(live):
-                if self._toward_border(violation[n], r.violation, allowance):
+                if self._toward_border(violation[n], r.violation, allowance) and \
+                        not (drift is not None and drift.explains(id(r.state), r.state, violation[n])):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -577,13 +604,14 @@ class LatentRRT:
         violation = np.zeros(cap)
         violation[0] = border_violation(com[:1])[0]
         allowance = self._border_allowance(float(violation[0]))
+        drift = _DriftBaseline(self.model, border_violation, cfg.border_drift)
 
         def add(state, c: np.ndarray, cost: int, dist: float, v: float, par: int, act: np.ndarray) -> bool:
             """Insert a child (its centers c (m, 2), cost, distance, border violation v) of node ``par``; a
             child that pushes an object (further) toward the border is pruned (False); one whose parent
             is already there (the observation) may still move it back."""
             nonlocal N, solved_at
-            if self._toward_border(v, violation[par], allowance):
+            if self._toward_border(v, violation[par], allowance) and not drift.explains(par, states[par], v):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
@@ -607,7 +635,7 @@ class LatentRRT:
                     break
         if cfg.push_rollouts > 0 and solved_at < 0 and cfg.node_selection == 'nearest':
             branch, spent = self.push_rollouts(root, goal_cost, radii, border_violation, cfg.max_samples - N,
-                                               t0 + cfg.max_seconds)
+                                               t0 + cfg.max_seconds, drift)
             expansions += spent
             if branch is not None:
                 par = 0
@@ -640,6 +668,7 @@ class LatentRRT:
                 if not add(children[b], child_com[b], child_cost[b], child_dist[b], child_violation[b], chosen[b],
                            acts[b]):
                     pruned += 1
+        expansions += drift.steps
         seconds = time.monotonic() - t0
         end = solved_at if solved_at >= 0 else \
             int(np.lexsort((dists[:N] + cfg.step_cost * depth[:N], costs[:N]))[0])
@@ -656,6 +685,7 @@ class LatentRRT:
                  'seeded_steps': seeded, 'rollout_branch_steps': rolled,
                  'solved_by_push_rollout': bool(seeded < solved_at <= seeded + rolled),
                  'solved_by_seed': bool(0 < solved_at <= seeded),
-                 'shortcut_steps': saved, 'stuck': stuck, 'seconds_total': time.monotonic() - t0}
+                 'shortcut_steps': saved, 'stuck': stuck, 'drift_steps': drift.steps,
+                 'seconds_total': time.monotonic() - t0}
         return PlanResult(solved_at >= 0, plan_actions, plan_com, plan_com[:, pusher], plan_states,
                           int(costs[end]), N, expansions, seconds, labels, stats)

@@ -415,15 +415,15 @@ def test_objects_are_kept_off_the_border_but_may_start_there():
     task = Task({'blue': GoalRegion('blue', 0.02, 0.12, 0.12, 0.2)})
     lo = np.asarray(RRTConfig().workspace_min) + RRTConfig().object_margin
     hi = np.asarray(RRTConfig().workspace_max) - RRTConfig().object_margin
-    for slack in (0.0, 0.005):
-        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, border_slack=slack)
+    for slack, drift in ((0.0, False), (0.005, False), (0.0, True)):
+        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, border_slack=slack, border_drift=drift)
         result = LatentRRT(model, task, NAMES, cfg).plan(root)
         assert result.solved
         disc = result.com_path[:, 1]
         beyond = (np.clip(lo - disc, 0, None) + np.clip(disc - hi, 0, None)).sum(1)   # the summed violation
         assert beyond[0] > 0
-        if slack == 0:
-            assert np.all(np.diff(beyond) <= 1e-4)                # never further out than before
+        if slack == 0:       # never further out than before (this toy has no drift for border_drift to allow)
+            assert np.all(np.diff(beyond) <= 1e-4)
         else:
             assert np.all(beyond <= beyond[0] + slack + 1e-4)    # at most the slack beyond the observation
 
@@ -457,6 +457,34 @@ def test_a_box_the_model_jitters_past_the_border_neither_freezes_nor_frees_the_s
     result = LatentRRT(_DriftingToy(), task, NAMES, slack).plan(root)
     assert result.solved and not result.stats['stuck']
     assert result.com_path[:, 2, 1].max() <= inner + 0.01 + 0.005 + 1e-4
+    # border_drift: the drift happens whatever the action, so no child is pruned for it; one zero-action
+    # step per parent it was asked about, counted as expansions
+    drift = replace(strict, border_drift=True)
+    result = LatentRRT(_DriftingToy(), task, NAMES, drift).plan(root)
+    assert result.solved and not result.stats['stuck'] and 0 < result.stats['drift_steps'] < result.expansions
+    assert result.stats['pruned'] == 0
+
+
+class _ShovingToy(_DriftingToy):
+    """The drifting toy, plus: a pusher step toward +y also shoves the yellow disc (index 2) 1 cm toward +y."""
+
+    def step_batch(self, states, actions):
+        out = super().step_batch(states, actions)
+        for s, a in zip(out, actions, strict=True):
+            if float(a[1]) > 1e-6:
+                s.com[2, 1] += 0.01
+        return out
+
+
+def test_border_drift_still_prunes_a_push_toward_the_border():
+    """An action that moves the out-of-margin disc further than the drift is pruned with border_drift on."""
+    inner = RRTConfig().workspace_max[1] - RRTConfig().object_margin
+    root = _state((-0.12, 0.0), (-0.04, 0.0), (-0.1, inner + 0.01))
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05)})
+    cfg = RRTConfig(max_samples=400, max_seconds=30, seed=0, border_drift=True, push_rollouts=0)
+    result = LatentRRT(_ShovingToy(), task, NAMES, cfg).plan(root)
+    assert result.stats['pruned'] > 0
+    assert np.all(np.diff(result.com_path[:, 2, 1]) <= 2e-4 + 1e-6)      # only ever the drift
 
 
 def test_border_slack_and_stuck_expansions_are_validated():
