@@ -128,6 +128,9 @@ PARAMETERS: dict[str, tuple] = {
                       ints(0, 256)),
     'push_rollout_steps': (RRTConfig.push_rollout_steps, 'LS-RRT: the longest greedy push sequence, in steps per '
                                                          'object to push', ints(1, 10_000)),
+    'border_drift': (RRTConfig.border_drift, "LS-RRT: keep a child whose border violation grows no more than its "
+                                             "parent's zero-action child's (the model's drift of resting boxes, "
+                                             'which no action causes)', {}),
     'border_slack': (RRTConfig.border_slack, 'LS-RRT: with objects observed past the border margin, plans may '
                                              'take them this much (m, summed) further out, the model\'s jitter '
                                              '(0 = never further than the parent node; 5 mm pushed boxes off the '
