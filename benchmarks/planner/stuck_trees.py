@@ -24,14 +24,11 @@ from nerfdyn_planner.rrt import LatentRRT
 
 def probe(rrt: LatentRRT, root, batch: int = 16) -> None:
     """Step ``root`` with ``batch`` random actions; print per-object border violations and motions."""
-    cfg = rrt.cfg
     pusher = int(root.pusher)
     com = root.com[:, :2].cpu().numpy()
-    lo = np.asarray(cfg.workspace_min) + cfg.object_margin
-    hi = np.asarray(cfg.workspace_max) - cfg.object_margin
 
     def violation(c: np.ndarray) -> np.ndarray:
-        return (np.clip(lo - c, 0, None) + np.clip(c - hi, 0, None)).sum(-1)
+        return rrt.border_violations(c[None], pusher)[0]
 
     actions = rrt.random_actions(np.repeat(com[None, pusher], batch, 0))
     children = rrt.model.step_batch([root] * batch, torch.as_tensor(actions, dtype=torch.float32))

@@ -114,11 +114,11 @@ def catches_signal(pid: int, sig: int) -> bool:
     return False
 
 
-def dump_stacks(popen: subprocess.Popen, settle: float = 0.5) -> bool:
+def dump_stacks(popen: subprocess.Popen) -> bool:
     """Ask a still-running ``popen`` that catches ``STACK_DUMP_SIGNAL`` for its stacks; True if asked.
 
-    Only a process with a handler is sent the signal (its default action would kill it); ``settle``
-    seconds let it write the dump before whatever comes next.
+    Only a process with a handler is sent the signal (its default action would kill it); the caller
+    gives it a moment to write the dump before whatever comes next.
     """
     if popen.poll() is not None or not catches_signal(popen.pid, STACK_DUMP_SIGNAL):
         return False
@@ -126,7 +126,6 @@ def dump_stacks(popen: subprocess.Popen, settle: float = 0.5) -> bool:
         os.kill(popen.pid, STACK_DUMP_SIGNAL)
     except ProcessLookupError:
         return False
-    time.sleep(settle)
     return True
 
 
@@ -199,7 +198,7 @@ def stop_groups(popens: Sequence[subprocess.Popen],
             on_escalate(sig, [popens[i] for i in pending])
         if sig == signal.SIGKILL:
             for i in pending:
-                outcomes[i].stacks_dumped = dump_stacks(popens[i], settle=0.0)
+                outcomes[i].stacks_dumped = dump_stacks(popens[i])
             if any(outcomes[i].stacks_dumped for i in pending):
                 time.sleep(0.5)                    # let them write where they hang before they die
         for i in pending:

@@ -152,15 +152,17 @@ class _DriftBaseline:
         self.steps = 0
         self._cache: dict = {}
 
-    def explains(self, key, state, violation: float) -> bool:
-        """Whether the drift from ``state`` (cached under ``key``) reaches ``violation`` (m)."""
+    def explains(self, state, violation: float) -> bool:
+        """Whether the drift from ``state`` reaches ``violation`` (m). Cached by the state's identity; the
+        entry holds the state, so its id is not reused (by a later state) while the plan runs."""
         if not self.enabled:
             return False
+        key = id(state)
         if key not in self._cache:
             child = self.model.step_batch([state], torch.zeros(1, 2))[0]
             self.steps += 1
-            self._cache[key] = float(self.border_violation(child.com[None, :, :2].cpu().numpy())[0])
-        return violation <= self._cache[key] + 1e-4
+            self._cache[key] = (state, float(self.border_violation(child.com[None, :, :2].cpu().numpy())[0]))
+        return violation <= self._cache[key][1] + 1e-4
 
 
 def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -361,6 +363,14 @@ class LatentRRT:
             tangent = -tangent                              # the way that leads behind it
         return tangent + max(clear - dist, 0.0) / clear * r / dist
 
+    def border_violations(self, centers: np.ndarray, pusher: int) -> np.ndarray:
+        """(B, m) how far (m, x and y summed) each object's center (B, m, 2) lies beyond the workspace shrunk
+        by ``object_margin``; 0 for the pusher (column ``pusher``)."""
+        lo, hi = self._lo_hi(self.cfg.object_margin)
+        out = (np.clip(lo - centers, 0, None) + np.clip(centers - hi, 0, None)).sum(-1)
+        out[:, pusher] = 0.0
+        return out
+
     def _border_allowance(self, root_violation: float) -> float:
         """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
         there is no slack (then only the parent's counts), else the root's plus ``border_slack``."""
@@ -470,7 +480,7 @@ class LatentRRT:
             violation = border_violation(child_com)
             for n, r in enumerate(live):
                 if self._toward_border(violation[n], r.violation, allowance) and \
-                        not (drift is not None and drift.explains(id(r.state), r.state, violation[n])):
+                        not (drift is not None and drift.explains(r.state, violation[n])):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -589,8 +599,6 @@ class LatentRRT:
         solved_at = 0 if costs[0] == 0 and not goal_cost.missing else -1
         weights = np.ones(m)
         weights[pusher] = cfg.pusher_weight
-        lo_obj, hi_obj = self._lo_hi(cfg.object_margin)
-        objects = np.arange(m) != pusher
         # footprints from the model's occupancy at the root (objects keep their shape when pushed)
         footprints = getattr(self.model, 'footprint_radii', None)
         steering = cfg.steer > 0 or cfg.push_rollouts > 0
@@ -598,8 +606,7 @@ class LatentRRT:
 
         def border_violation(c: np.ndarray) -> np.ndarray:
             """(B,) summed distance (m) of the objects' centers (B, m, 2) beyond the inner workspace."""
-            c = c[:, objects]
-            return (np.clip(lo_obj - c, 0, None) + np.clip(c - hi_obj, 0, None)).sum((1, 2))
+            return self.border_violations(c, pusher).sum(1)
 
         violation = np.zeros(cap)
         violation[0] = border_violation(com[:1])[0]
@@ -611,7 +618,7 @@ class LatentRRT:
             child that pushes an object (further) toward the border is pruned (False); one whose parent
             is already there (the observation) may still move it back."""
             nonlocal N, solved_at
-            if self._toward_border(v, violation[par], allowance) and not drift.explains(par, states[par], v):
+            if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
