@@ -136,7 +136,13 @@ class PairSet:
 
 
 
-def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, kappa: float) -> PairSet:
+def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, kappa: float,
+                rest_threshold: float = 0.0) -> PairSet:
+    """Pairs (t, t+1) of every bag in ``paths``.
+
+    ``rest_threshold`` > 0 (m): a free node whose encoded center moves less than this in xy gets its own
+    encoding at t as the target (rest means no motion; the encoder's frame-to-frame jitter is not a motion
+    the GNN should learn). Validation pairs keep the encodings at t+1."""
     rows, keys = [], []
     for e, p in enumerate(paths):
         ep = LatentEpisode.load(p)
@@ -153,7 +159,12 @@ def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, ka
             o[a] = occ[t + 1, a]
             w = (ep.visible[t] & ep.visible[t + 1]).astype(np.float32)
             w[a] = 0.0
-            rows.append((z, c, ep.latents[t + 1], ep.centers[t + 1], o, w, a, ep.centers[t]))
+            tz, tc = ep.latents[t + 1], ep.centers[t + 1]
+            if rest_threshold > 0:
+                rest = np.linalg.norm(tc[:, :2] - ep.centers[t][:, :2], axis=1) < rest_threshold
+                rest[a] = False
+                tz, tc = np.where(rest[:, None], ep.latents[t], tz), np.where(rest[:, None], ep.centers[t], tc)
+            rows.append((z, c, tz, tc, o, w, a, ep.centers[t]))
             keys.append((e, t))
     if not rows:
         raise ValueError('no training pairs (bags without a pusher or with single frames?)')
@@ -221,11 +232,12 @@ def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: 
 def validate_rollout(net: PropagationNetwork, pairs: PairSet, steps: int, threshold: float = 0.01,
                      batch: int = 512) -> dict:
     """Center error (cm) after a ``steps``-step rollout from every start pair with a full chain, over the
-    nodes whose encoded center moved more than ``threshold`` m in xy along it, and 'stay still'."""
+    nodes whose encoded center moved more than ``threshold`` m in xy along it, and 'stay still'; and over
+    the boxes that stayed (the drift of boxes at rest, which the open-loop CoM error also counts)."""
     net.eval()
     _, alive = pairs.chain(torch.arange(len(pairs)), steps)
     starts = alive[-1].nonzero()[:, 0]
-    err, still = [], []
+    err, still, rest = [], [], []
     for i in range(0, len(starts), batch):
         s = starts[i:i + batch]
         _, c, _, tc, w = rollout(net, pairs, s, steps)[-1]
@@ -233,11 +245,13 @@ def validate_rollout(net: PropagationNetwork, pairs: PairSet, steps: int, thresh
         moved = ((tc - c0)[..., :2].norm(dim=-1) > threshold) & (w > 0)
         err.append(((c - tc).norm(dim=-1) * 100)[moved])
         still.append(((c0 - tc).norm(dim=-1) * 100)[moved])
+        rest.append(((c - tc).norm(dim=-1) * 100)[~moved & (w > 0)])
     net.train()
-    e, st = (torch.cat(x) if x else torch.zeros(0) for x in (err, still))
+    e, st, r = (torch.cat(x) if x else torch.zeros(0) for x in (err, still, rest))
     return {'steps': steps, 'starts': len(starts), 'moved_nodes': len(e),
             'moved_center_error_cm': float(e.mean()) if len(e) else float('nan'),
-            'moved_center_error_still_baseline_cm': float(st.mean()) if len(st) else float('nan')}
+            'moved_center_error_still_baseline_cm': float(st.mean()) if len(st) else float('nan'),
+            'rest_nodes': len(r), 'rest_center_error_cm': float(r.mean()) if len(r) else float('nan')}
 
 
 @torch.no_grad()
@@ -287,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
     p.add_argument('--rollout-steps', type=int, default=1,
                    help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
+    p.add_argument('--rest-threshold', type=float, default=0.0,
+                   help='training targets: a box whose encoded center moves less than this (m) in xy is held at '
+                        'its encoding at t (0 = off: the encodings at t+1)')
     p.add_argument('--init', help='start from this dynamics checkpoint (fine-tuning; keeps its normalisation)')
     p.add_argument('--val-rollout-steps', type=int, default=8,
                    help='also validate the center error after rollouts this long (0 = off)')
@@ -340,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--rollout-steps must be >= 1')
     if args.val_rollout_steps < 0:
         parser.error('--val-rollout-steps must be >= 0')
+    if args.rest_threshold < 0:
+        parser.error('--rest-threshold must be >= 0')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -380,7 +399,8 @@ def main(argv: list[str] | None = None) -> int:
     order = rng.permutation(len(paths))
     val_paths = [paths[i] for i in sorted(order[:n_val])]
     train_paths = [paths[i] for i in sorted(order[n_val:])]
-    train = build_pairs(train_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold)
+    train = build_pairs(train_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold,
+                        args.rest_threshold)
     if not val_paths:
         print('train_dynamics: a single bag: validating on the training pairs', file=sys.stderr)
     val = build_pairs(val_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold) if val_paths else train
@@ -405,12 +425,25 @@ def main(argv: list[str] | None = None) -> int:
             v['rollout'] = validate_rollout(net, val, args.val_rollout_steps, args.push_threshold)
         return v
 
+    def write(step: int) -> None:
+        extra = {'autoencoder_sha256': checkpoint_digest(ckpt), 'steps': step, 'seed': args.seed,
+                 'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
+                 'rest_threshold': args.rest_threshold, 'init': args.init}
+        save_dynamics(out / 'dynamics.pt', net, extra)
+        metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
+                   'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
+                   'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
+                   'train_pairs_with_push': len(inter), 'val_pairs': len(val),
+                   'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
+                   'history': history, 'final': history[-1] if history else None}
+        (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+
     history: list[dict] = []
     if init is not None:
         history.append({'step': 0, 'train_loss': None, 'seconds': 0.0, 'val': validation()})
     t_train = time.monotonic()
     bar = tqdm(range(1, args.steps + 1), desc=f'train {args.variant}', disable=args.quiet)
-    running = None
+    running, step = None, 0
     for step in bar:
         n_inter = round(args.batch * args.push_share) if len(inter) else 0
         idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
@@ -426,19 +459,11 @@ def main(argv: list[str] | None = None) -> int:
         if step % 200 == 0 or last:
             history.append({'step': step, 'train_loss': running, 'seconds': time.monotonic() - t_train,
                             'val': validation()})
+            write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
         if last:
             break
-    extra = {'autoencoder_sha256': checkpoint_digest(ckpt), 'steps': step, 'seed': args.seed,
-             'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
-             'init': args.init}
-    save_dynamics(out / 'dynamics.pt', net, extra)
-    metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
-               'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
-               'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
-               'train_pairs_with_push': len(inter), 'val_pairs': len(val),
-               'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
-               'history': history, 'final': history[-1] if history else None}
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+    if not history or history[-1]['step'] != step:
+        write(step)
     if history:
         _plot(history, out / 'loss.png')
         v = history[-1]['val']

@@ -18,7 +18,7 @@ from nerfdyn_model.dynamics import (
     dilate_occupancy,
     one_step_loss,
 )
-from nerfdyn_model.train_dynamics import PairSet, rollout, rollout_loss
+from nerfdyn_model.train_dynamics import VARIANTS, PairSet, build_pairs, rollout, rollout_loss
 from nerfdyn_model.world_model import WorldModel
 
 
@@ -291,6 +291,20 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     cached = sorted((tmp_path / 'latents' / bag_root.name).glob('*.npz'))
     assert cached
     stamps = [p.stat().st_mtime_ns for p in cached]
+
+    # --rest-threshold: a box that moved less than the threshold is its own target; a moved one is untouched
+    cfg = VARIANTS['full']
+    plain = build_pairs(cached, model.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold)
+    held = build_pairs(cached, model.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold, rest_threshold=0.004)
+    free = plain.node_mask & (torch.arange(plain.node_mask.shape[1]) != plain.controlled[:, None])
+    motion = (plain.target_centers - plain.start_centers)[..., :2].norm(dim=-1)
+    rest, moved = free & (motion < 0.004), free & (motion >= 0.004)
+    assert rest.any() and moved.any()
+    assert torch.equal(held.target_centers[rest], plain.start_centers[rest])
+    assert torch.equal(held.target_centers[moved], plain.target_centers[moved])
+    assert torch.equal(held.target_latents[moved], plain.target_latents[moved])
+    pusher = torch.arange(len(plain)), plain.controlled
+    assert torch.equal(held.target_centers[pusher], plain.target_centers[pusher])
     rc = main(['--data', str(bag_root), '--out', str(out), '--autoencoder', str(ae_path), '--steps', '400',
                '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01'])
     assert rc == 0
