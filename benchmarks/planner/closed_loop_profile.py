@@ -160,15 +160,21 @@ def main(argv: list[str] | None = None) -> int:
     result = {'objects': args.objects, 'tasks': tasks, 'profile': split, 'decoder_layers': layers,
               'machine': {'cpu_count': os.cpu_count(), 'torch_threads': 1},
               'command': 'python benchmarks/planner/closed_loop_profile.py ' + ' '.join(argv or sys.argv[1:])}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print_summary(result, out)
+    return 0
+
+
+def print_summary(result: dict, path: Path) -> None:
+    split, layers = result['profile'], result['decoder_layers']
     for k, v in split['share'].items():
         print(f'{k:15s} {v * 100:5.1f} %  ({split["seconds"][k]:.1f} s)')
     for k, v in layers.items():
         bf16 = f'  (bf16 {v["bf16_ms"]:.2f} ms, {v["bf16_gflops_per_s"]:.1f} GFLOP/s)' if 'bf16_ms' in v else ''
         print(f'{k:15s} {v["ms"]:7.2f} ms  {v["gflops_per_s"]:6.1f} GFLOP/s{bf16}')
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2))
-    print(f'wrote {args.out}')
-    return 0
+    print(f'wrote {path}')
 
 
 if __name__ == '__main__':
