@@ -462,7 +462,7 @@ def main(argv: list[str] | None = None) -> int:
             write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
         if last:
             break
-    if not history or history[-1]['step'] != step:
+    if step == 0:    # no training step ran (--steps 0): the loop wrote nothing
         write(step)
     if history:
         _plot(history, out / 'loss.png')
