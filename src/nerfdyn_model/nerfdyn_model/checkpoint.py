@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -34,6 +35,33 @@ def default_checkpoint() -> Path:
         if c.is_file():
             return c
     raise CheckpointError(f'no shipped checkpoint found (looked in {", ".join(map(str, candidates))})')
+
+
+def weights_digest(module: torch.nn.Module) -> str:
+    """A digest of a model's weights (names, dtypes, shapes, values), not of the file that holds them.
+
+    Two files with the same weights share it whatever else differs (a renamed config, another ``extra``),
+    so it is what a dynamics model and a latent cache record of the autoencoder they were made with.
+    """
+    h = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        h.update(f'{name}:{t.dtype}:{tuple(t.shape)};'.encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b'')
+    return h.hexdigest()[:16]
+
+
+def pairing_mismatch(autoencoder: CompositionalAutoencoder, dynamics_extra: dict) -> str | None:
+    """Why a dynamics model does not belong to ``autoencoder``, or None when it does (or cannot be told).
+
+    Its latents only mean something to the encoder it was trained on; ``dynamics_extra`` (from
+    ``load_dynamics``) records that encoder's ``weights_digest``. Older files without the record pass.
+    """
+    recorded = dynamics_extra.get('autoencoder_weights_sha256')
+    loaded = weights_digest(autoencoder)
+    if recorded is None or recorded == loaded:
+        return None
+    return f'trained on another autoencoder (weights {recorded}, loaded {loaded}): its predictions may be meaningless'
 
 
 def save_checkpoint(path: str | os.PathLike, model: CompositionalAutoencoder, extra: dict | None = None) -> Path:

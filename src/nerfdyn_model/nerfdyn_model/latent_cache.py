@@ -10,7 +10,6 @@ view are marked not ``visible`` (their encoding is meaningless) and excluded fro
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import torch
 from tqdm import tqdm
 
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
+from nerfdyn_model.checkpoint import weights_digest
 from nerfdyn_model.data import SceneFrame, scene_frames
 from nerfdyn_perception.masks import Masker, load_object_table
 
@@ -64,14 +64,6 @@ class LatentEpisode:
         return self.latents.shape[0]
 
 
-def checkpoint_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for block in iter(lambda: f.read(1 << 20), b''):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
 @torch.no_grad()
 def encode_frames(model: CompositionalAutoencoder, frames: list[SceneFrame], pusher_label: int | None,
                   name: str) -> LatentEpisode:
@@ -101,15 +93,15 @@ def encode_frames(model: CompositionalAutoencoder, frames: list[SceneFrame], pus
 
 def build_cache(model: CompositionalAutoencoder, checkpoint: Path, bags: list[Path], cache_dir: Path,
                 progress: bool = True) -> list[Path]:
-    """Encode every bag not yet in ``cache_dir`` (rebuilding if another checkpoint made it); the .npz paths."""
+    """Encode every bag not yet in ``cache_dir`` (rebuilding if other weights made it); the .npz paths."""
     cache_dir.mkdir(parents=True, exist_ok=True)
     meta_path = cache_dir / 'cache.json'
-    digest = checkpoint_digest(checkpoint)
+    digest = weights_digest(model)
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    if meta.get('checkpoint_sha256') != digest:
+    if meta.get('weights_sha256') != digest:
         for old in cache_dir.glob('*.npz'):
             old.unlink()
-        meta = {'checkpoint': str(checkpoint), 'checkpoint_sha256': digest, 'config': model.cfg.to_dict()}
+        meta = {'checkpoint': str(checkpoint), 'weights_sha256': digest, 'config': model.cfg.to_dict()}
         meta_path.write_text(json.dumps(meta, indent=2))
     masker = Masker(load_object_table())
     pusher_label = masker.table.pusher_label

@@ -31,7 +31,9 @@ from nerfdyn_model.checkpoint import (
     default_checkpoint,
     load_checkpoint,
     load_dynamics,
+    pairing_mismatch,
     save_dynamics,
+    weights_digest,
 )
 from nerfdyn_model.data import find_bags
 from nerfdyn_model.dynamics import (
@@ -43,7 +45,7 @@ from nerfdyn_model.dynamics import (
     one_step_loss,
     prediction_loss,
 )
-from nerfdyn_model.latent_cache import LatentEpisode, build_cache, checkpoint_digest
+from nerfdyn_model.latent_cache import LatentEpisode, build_cache
 from nerfdyn_model.world_model import WorldModel
 
 VARIANTS = {'full': DynamicsConfig(name='full'),
@@ -378,8 +380,9 @@ def main(argv: list[str] | None = None) -> int:
             if init.cfg.latent_dim != ae.cfg.latent_dim:
                 raise CheckpointError(f'{args.init}: latent_dim {init.cfg.latent_dim} != the autoencoder\'s '
                                       f'{ae.cfg.latent_dim}')
-            if init_extra.get('autoencoder_sha256') not in (None, checkpoint_digest(ckpt)):
-                print(f'train_dynamics: warning: {args.init} was trained on another autoencoder', file=sys.stderr)
+            mismatch = pairing_mismatch(ae, init_extra)
+            if mismatch:
+                print(f'train_dynamics: warning: --init {args.init} was {mismatch}', file=sys.stderr)
     except (CheckpointError, FileNotFoundError) as exc:
         print(f'train_dynamics: {exc}', file=sys.stderr)
         return 2
@@ -426,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
         return v
 
     def write(step: int) -> None:
-        extra = {'autoencoder_sha256': checkpoint_digest(ckpt), 'steps': step, 'seed': args.seed,
+        extra = {'autoencoder_weights_sha256': weights_digest(ae), 'steps': step, 'seed': args.seed,
                  'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
                  'rest_threshold': args.rest_threshold, 'init': args.init}
         save_dynamics(out / 'dynamics.pt', net, extra)

@@ -21,7 +21,13 @@ import torch
 from torch import Tensor
 
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
-from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint, load_checkpoint, load_dynamics
+from nerfdyn_model.checkpoint import (
+    default_checkpoint,
+    default_dynamics_checkpoint,
+    load_checkpoint,
+    load_dynamics,
+    pairing_mismatch,
+)
 from nerfdyn_model.dynamics import GraphState, PropagationNetwork, adjacency_from_occupancy
 from nerfdyn_model.encoder import ObjectState, bf16_autocast
 
@@ -146,6 +152,7 @@ class WorldModel:
                                                  else offset_quantum)
         self.cfg = autoencoder.cfg
         self.bf16 = bf16
+        self.pairing_warning: str | None = None   # set by load(): the dynamics trained on other weights
         self.grid_points = self.ae.encoder.grid_points.reshape(-1, 3)
         lattice = self.ae.encoder.grid_points                                   # (D, H, W, 3)
         self._axes = (lattice[0, 0, :, 0], lattice[0, :, 0, 1], lattice[:, 0, 0, 2])   # x (W,), y (H,), z (D,)
@@ -159,10 +166,15 @@ class WorldModel:
     def load(autoencoder: str | Path | None = None, dynamics: str | Path | None = None, variant: str = 'full',
              device: str = 'cpu', refine_steps: int = 0, bf16: bool = False, **dynamics_overrides) -> WorldModel:
         """The shipped checkpoints by default; ``variant`` picks the shipped dynamics ('full' or 'dense');
-        ``bf16``: the GNN and every occupancy decoding in bf16 (the encoder and refinement stay fp32)."""
+        ``bf16``: the GNN and every occupancy decoding in bf16 (the encoder and refinement stay fp32).
+        ``pairing_warning`` on the result says why the two files do not belong together (None when they do)."""
         ae, _ = load_checkpoint(autoencoder or default_checkpoint(), bf16=False)   # fp32 on any CPU
-        net, _ = load_dynamics(dynamics or default_dynamics_checkpoint(variant), **dynamics_overrides)
-        return WorldModel(ae, net, device=device, refine_steps=refine_steps, bf16=bf16)
+        dynamics_path = dynamics or default_dynamics_checkpoint(variant)
+        net, extra = load_dynamics(dynamics_path, **dynamics_overrides)
+        model = WorldModel(ae, net, device=device, refine_steps=refine_steps, bf16=bf16)
+        mismatch = pairing_mismatch(ae, extra)
+        model.pairing_warning = f'{dynamics_path} was {mismatch}' if mismatch else None
+        return model
 
     # ----------------------------------------------------------------- encode
     @torch.no_grad()

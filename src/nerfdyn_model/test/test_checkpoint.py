@@ -225,3 +225,37 @@ def test_shipped_autoencoder_is_the_named_cpu_config():
     from nerfdyn_model.config import named_config
 
     load_checkpoint(ckpt.default_checkpoint(), expect=named_config('cpu'))   # CheckpointError lists any difference
+
+
+def test_weights_digest_follows_the_weights_not_the_file(saved, tmp_path, model):
+    """Same weights in another file (another extra) share the digest; one changed value changes it."""
+    from nerfdyn_model.checkpoint import weights_digest
+
+    other = save_checkpoint(tmp_path / 'copy.pt', model, {'renamed': True})
+    a, _ = load_checkpoint(saved)
+    b, _ = load_checkpoint(other)
+    assert saved.read_bytes() != other.read_bytes()
+    assert weights_digest(a) == weights_digest(b) == weights_digest(model)
+    with torch.no_grad():
+        b.nerf.color.weight.view(-1)[0] += 1e-6
+    assert weights_digest(b) != weights_digest(a)
+
+
+def test_pairing_mismatch_names_both_digests(model):
+    from nerfdyn_model.checkpoint import pairing_mismatch, weights_digest
+
+    assert pairing_mismatch(model, {}) is None                                        # older files: no record
+    assert pairing_mismatch(model, {'autoencoder_weights_sha256': weights_digest(model)}) is None
+    why = pairing_mismatch(model, {'autoencoder_weights_sha256': '0123456789abcdef'})
+    assert why is not None and '0123456789abcdef' in why and weights_digest(model) in why
+
+
+def test_shipped_dynamics_belong_to_the_shipped_autoencoder():
+    """The shipped dynamics files record the shipped autoencoder's weights (no false 'another autoencoder')."""
+    from nerfdyn_model.checkpoint import load_dynamics, pairing_mismatch
+
+    ae, _ = load_checkpoint(ckpt.default_checkpoint(), bf16=False)
+    for variant in ('full', 'dense'):
+        _, extra = load_dynamics(ckpt.default_dynamics_checkpoint(variant))
+        assert 'autoencoder_weights_sha256' in extra, variant
+        assert pairing_mismatch(ae, extra) is None, variant

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerfdyn_model.checkpoint import CheckpointError, load_dynamics, save_checkpoint, save_dynamics
+from nerfdyn_model.checkpoint import CheckpointError, load_dynamics, save_checkpoint, save_dynamics, weights_digest
 from nerfdyn_model.dynamics import (
     DynamicsConfig,
     GraphState,
@@ -313,6 +313,7 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     assert hist[-1]['train_loss'] < hist[0]['train_loss']
     _, extra = load_dynamics(out / "dynamics.pt")
     assert extra['steps'] == 400 and (out / 'loss.png').is_file()
+    assert extra['autoencoder_weights_sha256'] == weights_digest(model)   # what pairing_mismatch checks
     assert (tmp_path / 'latents' / bag_root.name / 'cache.json').is_file()
     assert [p.stat().st_mtime_ns for p in cached] == stamps, 'the training run used the cache, encoded nothing'
 

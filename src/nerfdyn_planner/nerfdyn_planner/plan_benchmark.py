@@ -373,6 +373,9 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as exc:
         print(f'plan_benchmark: {exc}', file=sys.stderr)
         return 2
+    for model in models.values():
+        if model.pairing_warning:
+            print(f'plan_benchmark: warning: {model.pairing_warning}', file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(c, n, args.first_seed + i) for c in args.configs for n in args.objects for i in range(args.tasks)]

@@ -254,6 +254,8 @@ class PlannerNode(Node):
         if world_model.dyn.cfg.latent_dim != world_model.cfg.latent_dim:
             raise StartupError(f'dynamics {self.dynamics_path} has {world_model.dyn.cfg.latent_dim}-d latents, the '
                                f'autoencoder {self.checkpoint_path} {world_model.cfg.latent_dim}-d')
+        if world_model.pairing_warning:
+            self.get_logger().warn(world_model.pairing_warning)
         self.model = InterruptibleModel(world_model)
         s = self.settings
         self.session = PlanningSession(self.model, self.task, self.table.names, s.rrt, s.mpc, s.envelope,
