@@ -36,6 +36,9 @@ LEVERS: dict[str, dict] = {
     # the whole workspace's 40 x 40 x 10 cm (1.25 cm), where a box fills a few voxels
     'volume_silhouette_phi_local': {'decoder': 'volume', 'silhouette_weight': 0.1, 'background_rays': 0.1,
                                     'phi_extent': [0.16, 0.16, 0.1]},
+    # E reads 16 pixel-aligned CNN features (a 7 x 7 neighbourhood) beside each point's color
+    'volume_silhouette_phi_local_image16': {'decoder': 'volume', 'silhouette_weight': 0.1, 'background_rays': 0.1,
+                                            'phi_extent': [0.16, 0.16, 0.1], 'image_features': 16},
 }
 # Schedule levers: a config lever's fields plus train_autoencoder options (the run resumes from a copy of
 # that lever's run, so both curves share everything up to the point where the schedule differs).

@@ -129,32 +129,32 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
 
+    from plan_observer import around_each_plan
+
     from nerfdyn_model.world_model import WorldModel
     from nerfdyn_planner.plan_benchmark import run_task
-    from nerfdyn_planner.rrt import LatentRRT
 
     model = WorldModel.load(args.autoencoder, args.dynamics, variant='full')
     targs = task_args(SimpleNamespace(max_replans=args.max_replans, max_pushes=args.max_pushes,
                                       max_samples=args.max_samples, max_seconds=args.max_seconds,
                                       max_cycles=4 * args.max_pushes, threads=1))
     tasks, profiler = [], cProfile.Profile()
-    search = LatentRRT.plan
 
-    def profiled_plan(self, *a, **kw):
+    def profiled(search, rrt, root):
         """The search alone is profiled: not the simulator, the renders or the encoder."""
         profiler.enable()
         try:
-            return search(self, *a, **kw)
+            return search()
         finally:
             profiler.disable()
 
-    LatentRRT.plan = profiled_plan
-    for seed in args.seeds:
-        row = run_task(model, 'full', args.objects, seed, targs)
-        tasks.append({k: row[k] for k in ('seed', 'success', 'pushes', 'replans', 'expansions',
-                                          'expansion_seconds', 'tree_sizes')})
-        print(f'seed {seed}: {row["expansions"]} expansions in {row["expansion_seconds"]:.1f} s '
-              f'({row["expansions"] / max(row["expansion_seconds"], 1e-9):.0f} /s, profiled)', flush=True)
+    with around_each_plan(profiled):
+        for seed in args.seeds:
+            row = run_task(model, 'full', args.objects, seed, targs)
+            tasks.append({k: row[k] for k in ('seed', 'success', 'pushes', 'replans', 'expansions',
+                                              'expansion_seconds', 'tree_sizes')})
+            print(f'seed {seed}: {row["expansions"]} expansions in {row["expansion_seconds"]:.1f} s '
+                  f'({row["expansions"] / max(row["expansion_seconds"], 1e-9):.0f} /s, profiled)', flush=True)
     split = split_profile(pstats.Stats(profiler))
     layers = layer_rates(model.ae, args.batch, args.repeats)
     result = {'objects': args.objects, 'tasks': tasks, 'profile': split, 'decoder_layers': layers,

@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 import torch
+from plan_observer import around_each_plan
 
 from nerfdyn_planner import plan_benchmark
 from nerfdyn_planner.rrt import LatentRRT
@@ -46,20 +47,17 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--probes', type=int, default=3, help='probe at most this many one-node trees (default 3)')
     args = p.parse_args(ours)
-    plan, probes = LatentRRT.plan, {'left': args.probes}
+    probes = {'left': args.probes}
 
-    def probed_plan(self, root, seed_actions=None):
-        result = plan(self, root, seed_actions)
+    def probed(search, rrt: LatentRRT, root):
+        result = search()
         if result.tree_size == 1 and probes['left'] > 0:
             probes['left'] -= 1
-            probe(self, root)
+            probe(rrt, root)
         return result
 
-    LatentRRT.plan = probed_plan
-    try:
+    with around_each_plan(probed):
         return plan_benchmark.main(theirs)
-    finally:
-        LatentRRT.plan = plan
 
 
 if __name__ == '__main__':

@@ -96,17 +96,30 @@ def _read_payload(path: Path, fmt: str) -> dict:
     return payload
 
 
-def _load_weights(path: Path, model: torch.nn.Module, state: dict, name: str) -> None:
-    """Load ``state`` into ``model``, naming missing, unexpected and mis-shaped weights on failure."""
+def _load_weights(path: Path, model: torch.nn.Module, state: dict, name: str, grow: bool = False) -> None:
+    """Load ``state`` into ``model``, naming missing, unexpected and mis-shaped weights on failure.
+
+    ``grow``: the model may be a larger config of the checkpoint's: weights it lacks keep their fresh
+    initialisation, and a tensor larger in some dimensions gets the checkpoint's values in its leading block
+    and zeros elsewhere (a new input's weight columns start at 0, so the grown model starts as the old one).
+    """
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     shapes = {k: (tuple(state[k].shape), tuple(own[k].shape)) for k in set(own) & set(state)
               if state[k].shape != own[k].shape}
-    if missing or unexpected or shapes:
+    widened = {k for k, (old, new) in shapes.items()
+               if grow and len(old) == len(new) and all(o <= n for o, n in zip(old, new, strict=True))}
+    if (missing and not grow) or unexpected or set(shapes) - widened:
         raise CheckpointError(f'{path}: weights do not match config {name!r}: missing {missing[:5]}, '
                               f'unexpected {unexpected[:5]}, shape (checkpoint, model) {shapes}')
-    model.load_state_dict(state)
+    merged = dict(own) if grow else {}
+    for k, v in state.items():
+        if k in widened:
+            block, v = v, torch.zeros_like(own[k])
+            v[tuple(slice(0, d) for d in block.shape)] = block
+        merged[k] = v
+    model.load_state_dict(merged)
 
 
 def _config_diff(cfg, expect) -> dict:
@@ -114,11 +127,12 @@ def _config_diff(cfg, expect) -> dict:
 
 
 def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = None,
-                    map_location='cpu', **overrides) -> tuple[CompositionalAutoencoder, dict]:
+                    map_location='cpu', grow: bool = False, **overrides) -> tuple[CompositionalAutoencoder, dict]:
     """Load an autoencoder checkpoint (``torch.load(weights_only=True)``: no arbitrary code).
 
     ``overrides`` change config fields that keep the weights' shapes, e.g. ``bf16=False`` (the
-    precision a checkpoint was trained in is not the one every CPU should run it in).
+    precision a checkpoint was trained in is not the one every CPU should run it in); with ``grow`` they
+    may also add weights (e.g. ``image_features=16``), which start so that the model is the checkpoint's.
 
     Raises:
         CheckpointError naming the file and the mismatch: not a nerfdyn checkpoint, unknown config
@@ -134,7 +148,7 @@ def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = 
         raise CheckpointError(f'{path}: config differs from the expected one (checkpoint, expected): '
                               f'{_config_diff(cfg, expect)}')
     model = CompositionalAutoencoder(cfg)
-    _load_weights(path, model, payload['state_dict'], cfg.name)
+    _load_weights(path, model, payload['state_dict'], cfg.name, grow=grow)
     return model.to(map_location), payload.get('extra', {})
 
 

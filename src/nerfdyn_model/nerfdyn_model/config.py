@@ -20,6 +20,9 @@ class AutoencoderConfig:
     see every object in the same place and translations leave z unchanged. ``phi_extent`` (x, y, z) m
     shrinks that grid to a box of this size around the center (the same ``grid`` voxels, finer); empty:
     the workspace's size.
+    ``image_features`` > 0 gives E a small per-view CNN (three 3 × 3 convolutions of that width, a 7 × 7
+    pixel neighbourhood) whose features are read at each point's projection beside its color (pixel-aligned
+    features, a departure: the paper's E reads the color alone, ``0``).
     ``mask_channel`` adds the fraction of views whose mask contains a voxel as one more Φ input channel.
     ``hull_culling`` multiplies each object's density by the indicator of its visual-hull box (the
     renderer then only evaluates the NeRF inside it).
@@ -43,6 +46,7 @@ class AutoencoderConfig:
     coord_features: int = 32
     encoder_hidden: tuple[int, ...] = (128, 128)
     feature_dim: int = 32                              # n_o (paper 64)
+    image_features: int = 0                            # per-view CNN feature channels read beside the color
     # volume encoder Φ
     phi_channels: tuple[int, int, int] = (16, 32, 64)
     phi_strides: tuple[int, int, int] = (1, 2, 2)
@@ -104,6 +108,8 @@ class AutoencoderConfig:
                 raise ValueError(f'volume_extent must be 3 positive sizes (m), got {self.volume_extent}')
         if not 0.0 <= self.background_rays < 1.0 or self.silhouette_weight < 0:
             raise ValueError('background_rays must be in [0, 1) and silhouette_weight >= 0')
+        if self.image_features < 0:
+            raise ValueError(f'image_features must be >= 0, got {self.image_features}')
         if len(self.grid) != 3 or min(self.grid) < 4:
             raise ValueError(f'grid must be 3 sizes >= 4, got {self.grid}')
         if len(self.phi_channels) != len(self.phi_strides):

@@ -45,13 +45,24 @@ class ViewSamples:
     labels: Tensor
 
 
+def image_cnn(channels: int) -> nn.Sequential:
+    """Three 3 × 3 convolutions (3 → channels → channels → channels): each pixel's features see 7 × 7 pixels."""
+    return nn.Sequential(nn.Conv2d(3, channels, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(channels, channels, 3, padding=1))
+
+
 class FeatureEncoder(nn.Module):
-    """E: bilinear RGB at (u, v) ⊕ MLP_32(u, v, d) → MLP → n_o."""
+    """E: bilinear RGB at (u, v) ⊕ MLP_32(u, v, d) [⊕ bilinear CNN features at (u, v)] → MLP → n_o.
+
+    The CNN's features (``image_features`` > 0) enter the head after the coordinate features, so a model
+    grown from one without them (their head columns zero) starts as that model's function."""
 
     def __init__(self, cfg: AutoencoderConfig):
         super().__init__()
         self.coord = mlp([3, cfg.coord_features], last_activation=True)
-        self.head = mlp([3 + cfg.coord_features, *cfg.encoder_hidden, cfg.feature_dim])
+        self.cnn = image_cnn(cfg.image_features) if cfg.image_features else None
+        self.head = mlp([3 + cfg.coord_features + cfg.image_features, *cfg.encoder_hidden, cfg.feature_dim])
         self.bf16 = cfg.bf16                      # the MLPs only: projections and labels stay fp32
 
     def forward(self, images: Tensor, labels: Tensor, projections: Tensor, points: Tensor,
@@ -89,10 +100,12 @@ class FeatureEncoder(nn.Module):
 
     def _inputs(self, images: Tensor, labels: Tensor, projections: Tensor,
                 points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """E's inputs at every (view, point): (V, N, 3) bilinear colors, (V, N, 3) (u, v, d), (V, N) labels."""
+        """E's inputs at every (view, point): (V, N, 3 + image_features) bilinear colors (and CNN features),
+        (V, N, 3) (u, v, d), (V, N) labels."""
         norm, depth, lab = self.point_labels(labels, projections, points)
-        rgb = F.grid_sample(images, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
-                            align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3)
+        pixels = images if self.cnn is None else torch.cat([images, self.cnn(images)], dim=1)
+        rgb = F.grid_sample(pixels, norm.unsqueeze(1), mode='bilinear', padding_mode='zeros',
+                            align_corners=False).squeeze(2).transpose(1, 2)          # (V, N, 3 [+ c])
         return rgb, torch.cat([norm, depth.unsqueeze(-1)], dim=-1), lab
 
     @staticmethod
@@ -109,9 +122,9 @@ class FeatureEncoder(nn.Module):
         return norm, depth, torch.where(inside, lab, torch.full_like(lab, -1))
 
     def _features(self, rgb: Tensor, coords: Tensor) -> Tensor:
-        """(..., 3) colors and (..., 3) (u, v, d) → (..., n_o) fp32."""
+        """(..., 3 [+ c]) colors (and CNN features) and (..., 3) (u, v, d) → (..., n_o) fp32."""
         with bf16_autocast(self.bf16, rgb.device):
-            return self.head(torch.cat([rgb, self.coord(coords)], dim=-1)).float()
+            return self.head(torch.cat([rgb[..., :3], self.coord(coords), rgb[..., 3:]], dim=-1)).float()
 
 
 def object_features(samples: ViewSamples, object_labels: Tensor) -> tuple[Tensor, Tensor]:

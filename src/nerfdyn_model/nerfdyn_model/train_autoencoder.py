@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--init', metavar='CHECKPOINT',
                    help="start from this checkpoint's weights and config (--set may change fields that keep "
                         'the shapes, e.g. bf16=true) with a fresh optimizer; --steps counts the new steps')
+    p.add_argument('--grow', action='store_true',
+                   help='with --init: --set may add weights (e.g. image_features=16); the new ones start so '
+                        'that the model computes what the checkpoint did (new input columns 0)')
     p.add_argument('--final-lr-fraction', type=float, default=1.0,
                    help='cosine learning-rate decay over --steps down to this fraction (default 1: constant)')
     p.add_argument('--decay-from-cpu-minutes', type=float, default=None, metavar='M',
@@ -143,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.resume and args.init:
             raise ValueError('--resume continues --out; --init starts a new run from a checkpoint: pick one')
+        if args.grow and not args.init:
+            raise ValueError('--grow needs --init (the checkpoint to grow from)')
         if not 0.0 < args.final_lr_fraction <= 1.0:
             raise ValueError(f'--final-lr-fraction must be in (0, 1], got {args.final_lr_fraction}')
         if args.decay_from_cpu_minutes is not None and not 0.0 <= args.decay_from_cpu_minutes < args.cpu_minutes:
@@ -154,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
             model, extra = load_checkpoint(out / 'checkpoint.pt')
             cfg = model.cfg
         elif args.init:
-            model, extra = load_checkpoint(args.init, **overrides)
+            model, extra = load_checkpoint(args.init, grow=args.grow, **overrides)
             cfg = model.cfg
         else:
             model, extra = CompositionalAutoencoder(cfg), {}

@@ -92,16 +92,20 @@ def test_hull_culling_zeroes_density_outside_the_boxes(model, frames, tiny_cfg, 
 
 
 # ---------------------------------------------------------------------- gradients
-@pytest.mark.parametrize('nerf_input, phi_input', [('object_relative', 'workspace'), ('absolute', 'workspace'),
-                                                   ('object_relative', 'object_centered')])
-def test_gradients_reach_the_encoder(frames, make_config, make_sample, nerf_input, phi_input):
-    cfg = make_config(nerf_input=nerf_input, mask_channel=nerf_input == 'object_relative', phi_input=phi_input)
+@pytest.mark.parametrize('nerf_input, phi_input, image_features', [
+    ('object_relative', 'workspace', 0), ('absolute', 'workspace', 0), ('object_relative', 'object_centered', 0),
+    ('object_relative', 'object_centered', 8)])
+def test_gradients_reach_the_encoder(frames, make_config, make_sample, nerf_input, phi_input, image_features):
+    cfg = make_config(nerf_input=nerf_input, mask_channel=nerf_input == 'object_relative', phi_input=phi_input,
+                      image_features=image_features)
     torch.manual_seed(0)
     model = CompositionalAutoencoder(cfg).train()
     loss, _ = model(make_sample(frames[0], cfg))
     loss.backward()
-    for part in (model.encoder.E.coord, model.encoder.E.head, model.encoder.Phi.convs, model.encoder.Phi.dense,
-                 model.nerf.lift, model.nerf.trunk, model.nerf.sigma, model.nerf.color):
+    assert (model.encoder.E.cnn is not None) == (image_features > 0)
+    cnn = (model.encoder.E.cnn,) if image_features else ()
+    for part in (*cnn, model.encoder.E.coord, model.encoder.E.head, model.encoder.Phi.convs,
+                 model.encoder.Phi.dense, model.nerf.lift, model.nerf.trunk, model.nerf.sigma, model.nerf.color):
         for name, p in part.named_parameters():
             assert p.grad is not None, name
             assert torch.isfinite(p.grad).all(), name
@@ -165,13 +169,15 @@ def test_encoder_features_only_where_objects_are_seen(frames, make_config, make_
         torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)
 
 
-def test_pooled_features_on_each_objects_grid_match_the_dense_path(frames, make_config, make_sample):
+@pytest.mark.parametrize('image_features', [0, 8])
+def test_pooled_features_on_each_objects_grid_match_the_dense_path(frames, make_config, make_sample,
+                                                                   image_features):
     """Object-centered Φ input from ``FeatureEncoder.pooled`` (E on the seen pairs, an index_add per
     point) equals y_j of E evaluated at every (view, point) of the object's own grid, masked and averaged
-    over the views: the latents and E's and Φ's gradients."""
+    over the views: the latents and E's and Φ's gradients (with the per-view CNN too)."""
     from nerfdyn_model.encoder import object_features
 
-    cfg = make_config(phi_input='object_centered', phi_extent=(0.16, 0.16, 0.1))
+    cfg = make_config(phi_input='object_centered', phi_extent=(0.16, 0.16, 0.1), image_features=image_features)
     torch.manual_seed(0)
     enc = CompositionalAutoencoder(cfg).encoder
     sample = make_sample(frames[1], cfg, seed=2)

@@ -259,3 +259,26 @@ def test_shipped_dynamics_belong_to_the_shipped_autoencoder():
         _, extra = load_dynamics(ckpt.default_dynamics_checkpoint(variant))
         assert 'autoencoder_weights_sha256' in extra, variant
         assert pairing_mismatch(ae, extra) is None, variant
+
+
+def test_grow_adds_image_features_and_keeps_the_function(saved, model, frames, tiny_cfg, make_sample):
+    """``grow``: a checkpoint loads into a config with the per-view CNN; the new head columns start at 0, so
+    the latents and the loss are the checkpoint's; without ``grow`` the new weights are an error."""
+    with pytest.raises(CheckpointError, match='do not match'):
+        load_checkpoint(saved, image_features=8)
+    grown, _ = load_checkpoint(saved, grow=True, image_features=8)
+    assert grown.cfg.image_features == 8 and grown.encoder.E.cnn is not None
+    head = grown.encoder.E.head[0].weight
+    old = 3 + tiny_cfg.coord_features
+    assert torch.equal(head[:, :old], model.encoder.E.head[0].weight) and (head[:, old:] == 0).all()
+    model.eval()
+    grown.eval()
+    sample = make_sample(frames[0], tiny_cfg)
+    with torch.no_grad():
+        a = model.encode(sample.images, sample.labels, sample.projections, sample.object_labels)
+        b = grown.encode(sample.images, sample.labels, sample.projections, sample.object_labels)
+    torch.testing.assert_close(a.latents, b.latents, rtol=1e-5, atol=1e-6)
+    # shrinking is not growing: a checkpoint with the CNN does not load into one without it
+    bigger = save_checkpoint(saved.with_name('grown.pt'), grown)
+    with pytest.raises(CheckpointError, match='unexpected'):
+        load_checkpoint(bigger, grow=True, image_features=0)
