@@ -130,6 +130,19 @@ def test_init_rejects_shape_changes_and_resume(bag_root, tmp_path, capsys):
     assert 'pick one' in capsys.readouterr().err
     assert main(_args(bag_root, tmp_path / 'z', 1, '--final-lr-fraction', '0')) == 2
     assert 'final-lr-fraction' in capsys.readouterr().err
+    assert main(_args(bag_root, tmp_path / 'w', 1, '--grow')) == 2
+    assert '--grow needs --init' in capsys.readouterr().err
+
+
+def test_init_grow_trains_the_grown_model(bag_root, tmp_path):
+    """--init --grow --set image_features=4: the run trains the grown model (CNN included) from the checkpoint."""
+    first = tmp_path / 'first'
+    assert main(_args(bag_root, first, 1)) == 0
+    args = _args(bag_root, tmp_path / 'grown', 2, '--init', str(first / 'checkpoint.pt'), '--grow')
+    assert main(args[:args.index('--set')] + ['--set', 'image_features=4']) == 0
+    model, extra = load_checkpoint(tmp_path / 'grown' / 'checkpoint.pt')
+    assert model.cfg.image_features == 4 and extra['step'] == 2
+    assert model.encoder.E.head[0].weight[:, -4:].abs().sum() > 0, 'the new columns were trained'
 
 
 def test_the_cool_down_holds_the_rate_then_decays_on_cpu_time(tiny_cfg):
