@@ -17,6 +17,8 @@ before ``rclpy.init``. Ours (``StopSignals``) raises ``KeyboardInterrupt`` once,
 callback short, and ignores every later signal — until the process is gone: Python resets its handlers to
 the default action while the interpreter tears down (DDS threads, modules), and a late SIGINT there would
 kill the node with -2, so ``run_node`` returns with both signals ignored (it is a process's ``main``).
+That ``KeyboardInterrupt`` may land inside an rclpy ``Task.__init__``; the half-built Task's ``__del__`` then
+fails, which Python reports as a traceback on stderr — ``run_node`` drops exactly that report.
 
 A node that ignores both signals anyway (a library call that never returns) is SIGKILLed by its launcher, which
 first sends SIGUSR1: ``run_node`` has every thread's stack written to stderr then, so the log says where it hung.
@@ -180,6 +182,29 @@ def watch_for_stack_dump_requests() -> None:
         faulthandler.register(STACK_DUMP_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
 
 
+def is_half_built_future(unraisable) -> bool:
+    """Whether an unraisable exception is rclpy's ``Future.__del__`` failing on a half-built Task.
+
+    A stop signal's ``KeyboardInterrupt`` can land inside ``Task.__init__`` (the executor wrapping a callback)
+    before the Future's attributes exist; when that Task is collected its ``__del__`` raises AttributeError,
+    which Python prints as "Exception ignored in ..." with a traceback — noise from a clean stop.
+    """
+    fn = unraisable.object
+    return (unraisable.exc_type is AttributeError and getattr(fn, '__qualname__', '') == 'Future.__del__'
+            and getattr(fn, '__module__', '') == 'rclpy.task')
+
+
+def quiet_half_built_futures() -> None:
+    """Drop exactly the reports ``is_half_built_future`` names; every other one goes to the previous hook."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if not is_half_built_future(unraisable):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def run_node(factory: Callable[[], Node], *, prog: str, description: str,
              parameters: Mapping[str, tuple] | None = None, argv: Sequence[str] | None = None,
              startup_errors: tuple[type[Exception], ...] = ()) -> int:
@@ -190,6 +215,7 @@ def run_node(factory: Callable[[], Node], *, prog: str, description: str,
     argv = list(sys.argv if argv is None else argv)
     parse_node_arguments(prog, description, parameters or {}, argv)
     watch_for_stack_dump_requests()
+    quiet_half_built_futures()
     node: Node | None = None
     with StopSignals(restore=False) as stop:
         try:

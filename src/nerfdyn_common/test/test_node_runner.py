@@ -224,3 +224,39 @@ def test_stop_signals_can_leave_the_signals_ignored():
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+_HALF_BUILT_TASK = r'''
+import gc, sys
+import rclpy.task
+from nerfdyn_common.node_runner import quiet_half_built_futures
+if sys.argv[1] == 'quiet':
+    quiet_half_built_futures()
+
+class Interrupted(rclpy.task.Task):
+    def __init__(self):
+        raise KeyboardInterrupt   # a stop signal landing inside Task.__init__, before its attributes exist
+
+try:
+    Interrupted()
+except KeyboardInterrupt:
+    pass
+gc.collect()
+
+class Other:
+    def __del__(self):
+        raise ValueError('any other unraisable error is still reported')
+
+Other()
+gc.collect()
+'''
+
+
+@pytest.mark.parametrize('mode', ['quiet', 'plain'])
+def test_a_half_built_rclpy_task_is_not_reported_as_a_traceback(mode):
+    """rclpy's Future.__del__ on a Task a stop signal interrupted prints "Exception ignored ... Traceback"
+    (seen in a launcher log at Ctrl-C); run_node's hook drops exactly that report and keeps every other."""
+    out = subprocess.run([sys.executable, '-c', _HALF_BUILT_TASK, mode], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert 'any other unraisable error is still reported' in out.stderr
+    assert ('Future.__del__' in out.stderr) == (mode == 'plain'), out.stderr
