@@ -58,8 +58,10 @@ def pairing_mismatch(autoencoder: CompositionalAutoencoder, dynamics_extra: dict
     ``load_dynamics``) records that encoder's ``weights_digest``. Older files without the record pass.
     """
     recorded = dynamics_extra.get('autoencoder_weights_sha256')
+    if recorded is None:
+        return None
     loaded = weights_digest(autoencoder)
-    if recorded is None or recorded == loaded:
+    if recorded == loaded:
         return None
     return f'trained on another autoencoder (weights {recorded}, loaded {loaded}): its predictions may be meaningless'
 

@@ -389,6 +389,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(args.cache) if args.cache else out.parent / 'latents' / Path(args.data[0]).name
     t0 = time.monotonic()
     paths = build_cache(ae, ckpt, bags, cache, progress=not args.quiet)
+    ae_digest = weights_digest(ae)   # recorded in every dynamics.pt written (the weights do not change)
     cfg = replace(init.cfg if init is not None else VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
                   **({'learning_rate': args.lr} if args.lr else {}),
                   **({'center_loss_weight': args.center_weight} if args.center_weight is not None else {}))
@@ -429,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         return v
 
     def write(step: int) -> None:
-        extra = {'autoencoder_weights_sha256': weights_digest(ae), 'steps': step, 'seed': args.seed,
+        extra = {'autoencoder_weights_sha256': ae_digest, 'steps': step, 'seed': args.seed,
                  'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
                  'rest_threshold': args.rest_threshold, 'init': args.init}
         save_dynamics(out / 'dynamics.pt', net, extra)
