@@ -142,9 +142,9 @@ def test_fast_path_equals_plain_path(frames, make_config, make_sample, decoder, 
 
 @pytest.mark.parametrize('image_features', [0, 8])
 def test_encoder_features_only_where_objects_are_seen(frames, make_config, make_sample, image_features):
-    """E runs only on the (view, point) pairs whose label is an object, and reads the pixels (and CNN
-    features) there only: y_j, the latents and every gradient equal those of E evaluated at every pair
-    (whose extra values the masks zero out)."""
+    """E runs only on the (view, point) pairs whose label is an object: y_j, the latents and every
+    gradient equal those of E evaluated at every pair (whose extra values the masks zero out), with and
+    without CNN features."""
     from nerfdyn_model.encoder import object_features
 
     cfg = make_config(image_features=image_features)
@@ -169,25 +169,6 @@ def test_encoder_features_only_where_objects_are_seen(frames, make_config, make_
     torch.testing.assert_close(z_fast, z_plain, rtol=1e-5, atol=1e-6)
     for name in g_plain:
         torch.testing.assert_close(g_fast[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)
-
-
-def test_reading_pixels_at_chosen_pairs_matches_grid_sample_inside_and_outside_the_image():
-    """``read_pixels_at`` (four gathers) gives grid_sample's bilinear values and gradients, 0 beyond the border."""
-    from nerfdyn_model.encoder import read_pixels, read_pixels_at
-
-    torch.manual_seed(0)
-    maps = torch.rand(3, 5, 7, 9, requires_grad=True)
-    norm = torch.rand(3, 40, 2) * 3.2 - 1.6                      # some points beyond the image's border
-    plain = read_pixels(maps, norm)
-    (plain ** 2).sum().backward()
-    grad_plain, maps.grad = maps.grad.clone(), None
-    view = torch.arange(3).repeat_interleave(40)
-    fast = read_pixels_at(maps, view, norm.reshape(-1, 2))
-    (fast ** 2).sum().backward()
-    torch.testing.assert_close(fast, plain.reshape(-1, 5), rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(maps.grad, grad_plain, rtol=1e-5, atol=1e-6)
-    outside = (norm.reshape(-1, 2).abs() > 1 + 2 / 7).any(-1)   # more than a pixel beyond: nothing to read
-    assert outside.any() and (fast[outside] == 0).all()
 
 
 @pytest.mark.parametrize('image_features', [0, 8])
