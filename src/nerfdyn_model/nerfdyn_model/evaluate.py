@@ -38,7 +38,14 @@ from nerfdyn_model.checkpoint import (
 from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask
 from nerfdyn_model.refine import refine_latents
 from nerfdyn_model.rollout_eval import VARIANTS as ROLLOUT_VARIANTS
-from nerfdyn_model.rollout_eval import plot_curves, prediction_strip, psnr_curve, rollout_episode, summarize_curves
+from nerfdyn_model.rollout_eval import (
+    plot_curves,
+    prediction_strip,
+    psnr_curve,
+    rollout_episode,
+    summarize_curves,
+    weighted_mean,
+)
 from nerfdyn_model.train_autoencoder import frame_tensors, preview_grid
 from nerfdyn_model.world_model import WorldModel
 from nerfdyn_perception.masks import Masker, load_object_table
@@ -220,9 +227,13 @@ def main(argv: list[str] | None = None) -> int:
         summary = {str(n): {v: {'com_error_cm': summarize_curves(c['com'], args.max_steps),
                                 'image_mse': summarize_curves(c['mse'], args.max_steps)}
                             for v, c in per.items()} for n, per in sorted(curves.items())}
-        for per in summary.values():
-            for res in per.values():
+        for n, per in summary.items():
+            for v, res in per.items():
                 res['image_psnr_db'] = {'mean': psnr_curve(res['image_mse']['mean'])}
+                res['com_error_cm']['weighted_mean_steps_1_20'] = weighted_mean(res['com_error_cm'], 1, 20)
+                # every episode's own curve, so two models can be compared episode by episode later
+                res['com_error_cm']['per_episode'] = [[round(float(x), 4) if np.isfinite(x) else None for x in c]
+                                                      for c in curves[int(n)][v]['com']]
         result['rollouts'] = {'max_steps': args.max_steps, 'variants': {v: ROLLOUT_VARIANTS[v] for v in args.variants},
                               'by_num_objects': summary}
         plot_curves(summary, 'com_error_cm', 'CoM error (cm)', out / 'com_error.png',
@@ -236,8 +247,12 @@ def main(argv: list[str] | None = None) -> int:
         for v, res in per.items():
             curve = res['com_error_cm']
             at = {t: curve['mean'][t] for t in (1, 10, 20) if t < len(curve['mean']) and curve['mean'][t] is not None}
+            ci = curve['ci95'][20] if len(curve['ci95']) > 20 else None
             print(f'{n} objects, {v}: CoM error ' + ', '.join(f'step {t} {e:.2f} cm (n={curve["episodes"][t]})'
-                                                          for t, e in at.items()))
+                                                          for t, e in at.items())
+                  + (f', step 20 95 % interval {ci[0]:.2f}-{ci[1]:.2f} cm' if ci else '')
+                  + (f', steps 1-20 weighted {curve["weighted_mean_steps_1_20"]:.2f} cm'
+                     if curve.get('weighted_mean_steps_1_20') is not None else ''))
     for n, s in result['by_num_objects'].items():
         print(f'{n} objects: {s["frames"]} frames, masked PSNR {s["masked_psnr_mean"]:.2f} dB, held-out view '
               f'{s["heldout_view_psnr_mean"]:.2f} dB, CoM error {s["com_error_cm_mean"]:.2f} cm '

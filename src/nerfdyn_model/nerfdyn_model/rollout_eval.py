@@ -96,15 +96,34 @@ def rollout_episode(model: WorldModel, frames: list[SceneFrame], pusher_label: i
     return Rollout(com, img, states)
 
 
-def summarize_curves(curves: list[np.ndarray], steps: int) -> dict:
-    """Mean, median and count per step over episodes of different lengths."""
-    mean, median, count = [], [], []
+def summarize_curves(curves: list[np.ndarray], steps: int, resamples: int = 2000, seed: int = 0) -> dict:
+    """Mean, median, count and a bootstrap 95 % interval of the mean per step over episodes of different lengths.
+
+    Few episodes reach the late steps (they end when a box leaves the workspace), so a late step's mean
+    rests on a handful of them; ``ci95`` ([low, high], or None under two episodes) says how far it could
+    move with another draw of episodes. The resampling is seeded: the same curves give the same interval."""
+    rng = np.random.default_rng(seed)
+    mean, median, count, ci95 = [], [], [], []
     for t in range(steps + 1):
-        vals = [c[t] for c in curves if len(c) > t and np.isfinite(c[t])]
+        vals = np.array([c[t] for c in curves if len(c) > t and np.isfinite(c[t])], dtype=float)
         count.append(len(vals))
-        mean.append(float(np.mean(vals)) if vals else None)
-        median.append(float(np.median(vals)) if vals else None)
-    return {'mean': mean, 'median': median, 'episodes': count}
+        mean.append(float(vals.mean()) if len(vals) else None)
+        median.append(float(np.median(vals)) if len(vals) else None)
+        if len(vals) >= 2:
+            means = vals[rng.integers(0, len(vals), size=(resamples, len(vals)))].mean(axis=1)
+            ci95.append([float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))])
+        else:
+            ci95.append(None)
+    return {'mean': mean, 'median': median, 'episodes': count, 'ci95': ci95}
+
+
+def weighted_mean(curve: dict, first: int, last: int) -> float | None:
+    """The mean of ``summarize_curves``' per-step means over steps first..last, weighted by the episodes at
+    each step: every (episode, step) pair counts once, so the late steps that few episodes reach weigh little."""
+    pairs = [(m, n) for m, n in zip(curve['mean'][first:last + 1], curve['episodes'][first:last + 1], strict=True)
+             if m is not None and n]
+    total = sum(n for _, n in pairs)
+    return sum(m * n for m, n in pairs) / total if total else None
 
 
 def psnr_curve(mse_mean: list[float | None]) -> list[float | None]:
@@ -123,7 +142,11 @@ def plot_curves(summary: dict, key: str, ylabel: str, path, title: str) -> None:
         for variant, res in summary[n].items():
             ys = res[key]['mean']
             xs = [t for t, y in enumerate(ys) if y is not None]
-            ax.plot(xs, [ys[t] for t in xs], label=variant, lw=1.6)
+            (line,) = ax.plot(xs, [ys[t] for t in xs], label=variant, lw=1.6)
+            band = [t for t, b in enumerate(res[key].get('ci95') or []) if b is not None]
+            if band:                                      # the 95 % interval of the mean over episodes
+                ax.fill_between(band, [res[key]['ci95'][t][0] for t in band], [res[key]['ci95'][t][1] for t in band],
+                                color=line.get_color(), alpha=0.12, lw=0)
         ax.set_title(f'{n} objects')
         ax.set_xlabel('prediction step')
         ax.set_ylabel(ylabel)
