@@ -27,7 +27,7 @@ CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
-               'shortcut', 'border_slack', 'border_drift')
+               'shortcut', 'border_slack', 'border_drift', 'stuck_pushed_only')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
@@ -236,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--border-drift', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: keep a child whose border violation grows no more than its parent's zero-action "
                         "child's (the model's drift of resting boxes); default: RRTConfig's")
+    p.add_argument('--stuck-pushed-only', action=argparse.BooleanOptionalAction,
+                   help="LS-RRT: a search stuck at its root searches again with the dynamics' pushed_only rule (a "
+                        "box moves only through contacts from the pusher); default: RRTConfig's")
     p.add_argument('--border-slack', type=float,
                    help='LS-RRT: with objects observed past the border margin, nodes may have this much (m) more '
                         "summed border violation than the observation (0: never more than the parent's); "

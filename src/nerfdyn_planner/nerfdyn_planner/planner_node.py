@@ -131,6 +131,9 @@ PARAMETERS: dict[str, tuple] = {
     'border_drift': (RRTConfig.border_drift, "LS-RRT: keep a child whose border violation grows no more than its "
                                              "parent's zero-action child's (the model's drift of resting boxes, "
                                              'which no action causes)', {}),
+    'stuck_pushed_only': (RRTConfig.stuck_pushed_only, 'LS-RRT: a search that cannot leave its root (every child '
+                                                       "pruned) searches again with the dynamics' pushed_only rule "
+                                                       '(a box moves only through contacts from the pusher)', {}),
     'border_slack': (RRTConfig.border_slack, 'LS-RRT: with objects observed past the border margin, plans may '
                                              'take them this much (m, summed) further out, the model\'s jitter '
                                              '(0 = never further than the parent node; 5 mm pushed boxes off the '

@@ -88,6 +88,9 @@ class RRTConfig:
                                           # of boxes, which no action causes (one extra model step per such parent)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
+    stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
+                                          # rule (a box moves only through contacts from the pusher), so the
+                                          # model's drift of resting boxes cannot prune every child
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -259,6 +262,7 @@ class LatentRRT:
         self.rng = np.random.default_rng(self.cfg.seed)
         n = self.cfg.directions
         self._angles = np.arange(n) * (2 * np.pi / n) if n > 0 else None
+        self._pushed_only_model = None                 # built on the first stuck search (stuck_pushed_only)
 
     # ----------------------------------------------------------------- sampling
     def _lo_hi(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -577,7 +581,27 @@ class LatentRRT:
         root first and their states become a branch of the tree (plan reuse on replanning, as in
         execution-extended RRT): if the model says they still solve the task, the search is over at
         once; otherwise the search grows on from the branch as from any other node. The branch stops
-        where a step would push an object toward the border."""
+        where a step would push an object toward the border.
+
+        With ``stuck_pushed_only``, a search that stops stuck at its root is run again, with its full
+        budgets, on the same model under the ``pushed_only`` rule (``stats['stuck_fallback']``)."""
+        result = self._search(root, seed_actions)
+        with_dynamics = getattr(self.model, 'with_dynamics', None)
+        if not (result.stats['stuck'] and self.cfg.stuck_pushed_only and with_dynamics is not None):
+            return result
+        if self._pushed_only_model is None:
+            self._pushed_only_model = with_dynamics(pushed_only=True)
+        model, self.model = self.model, self._pushed_only_model
+        try:
+            again = self._search(root, seed_actions)
+        finally:
+            self.model = model
+        again.stats['stuck_fallback'] = True
+        again.stats['stuck_first'] = {'expansions': result.expansions, 'seconds': result.seconds}
+        return again
+
+    def _search(self, root, seed_actions: np.ndarray | None) -> PlanResult:
+        """One LS-RRT search from ``root`` with ``self.model`` (``plan``)."""
         cfg = self.cfg
         t0 = time.monotonic()
         labels = tuple(int(k) for k in root.labels.tolist())

@@ -465,6 +465,46 @@ def test_a_box_the_model_jitters_past_the_border_neither_freezes_nor_frees_the_s
     assert result.stats['pruned'] == 0
 
 
+class _DriftingToyWithRules(_DriftingToy):
+    """The drifting toy with ``with_dynamics``: under ``pushed_only`` the untouched yellow disc stays put (the
+    toy's plain pushing), as the learned model's rule keeps a box no contact reaches still."""
+
+    def __init__(self):
+        super().__init__()
+        self.rules = []
+
+    def with_dynamics(self, **overrides):
+        self.rules.append(overrides)
+        return ToyPushModel() if overrides == {'pushed_only': True} else self
+
+
+def test_a_stuck_search_searches_again_under_pushed_only():
+    """``stuck_pushed_only``: the strict search that stops stuck (every child pruned for the drift) is run
+    again on the model's pushed_only twin, built once, and solves blue's task without moving yellow out."""
+    inner = RRTConfig().workspace_max[1] - RRTConfig().object_margin
+    root = _state((-0.12, 0.0), (-0.04, 0.0), (-0.1, inner + 0.01))
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05)})
+    cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, stuck_expansions=64, stuck_pushed_only=True)
+    model = _DriftingToyWithRules()
+    rrt = LatentRRT(model, task, NAMES, cfg)
+    result = rrt.plan(root)
+    assert result.solved and result.stats['stuck_fallback'] and not result.stats['stuck']
+    assert result.stats['stuck_first']['expansions'] > 0
+    assert result.com_path[:, 2, 1].max() <= inner + 0.01 + 1e-6           # yellow never further out
+    assert rrt.model is model                                              # the planner keeps its own model
+    rrt.plan(root)
+    assert model.rules == [{'pushed_only': True}]                          # the twin is built once
+    # off (the default), or a model without inference switches: the stuck result stands
+    off = replace(cfg, stuck_pushed_only=False)
+    assert LatentRRT(_DriftingToyWithRules(), task, NAMES, off).plan(root).stats['stuck']
+    plain = LatentRRT(_DriftingToy(), task, NAMES, cfg).plan(root)
+    assert plain.stats['stuck'] and 'stuck_fallback' not in plain.stats
+    # a search that is not stuck never asks for the twin
+    free = _DriftingToyWithRules()
+    LatentRRT(free, task, NAMES, cfg).plan(_state((-0.12, 0.0), (-0.04, 0.0), (-0.1, 0.0)))
+    assert free.rules == []
+
+
 class _ShovingToy(_DriftingToy):
     """The drifting toy, plus: a pusher step toward +y also shoves the yellow disc (index 2) 1 cm toward +y."""
 
