@@ -231,7 +231,12 @@ def test_planner_killed_mid_task_resumes_from_a_fresh_observation(ros_graph, gra
 
     planner = _start_planner(ros_graph, dynamics_path)
     # a cold start plus a first plan (up to max_seconds): 40 s was too short once under full-suite load on 2 cores
-    graph_client.spin_until(lambda: len(cell.commands) >= n + 1, 90, 'a command from the restarted planner')
+    try:
+        graph_client.spin_until(lambda: len(cell.commands) >= n + 1, 90, 'a command from the restarted planner')
+    except AssertionError as e:
+        # an intermittent failure under full-suite load: say what the restarted planner was doing
+        raise AssertionError(f'{e}; last planner diagnostics: {_latest_planner(cell)}; '
+                             f'its log:\n{planner.log()[-6000:]}') from None
     resumed = cell.commands[n]
     assert resumed.stamp > killed
     here = cell.pusher_at(resumed.arrival)
