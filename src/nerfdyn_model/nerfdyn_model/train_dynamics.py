@@ -309,7 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--init', help='start from this dynamics checkpoint (fine-tuning; keeps its normalisation)')
     p.add_argument('--val-rollout-steps', type=int, default=8,
                    help='also validate the center error after rollouts this long (0 = off)')
-    p.add_argument('--val-fraction', type=float, default=0.05)
+    p.add_argument('--val-fraction', type=float, default=0.05,
+                   help='share of the --data bags held out for validation (drawn with --seed)')
+    p.add_argument('--val-data', nargs='+',
+                   help='validate on these bags (or folders) instead of a share of --data; bags also named in '
+                        '--data are not trained on (the same validation set when the training set grows)')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=0)
     p.add_argument('--cache-only', action='store_true',
@@ -389,6 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(args.cache) if args.cache else out.parent / 'latents' / Path(args.data[0]).name
     t0 = time.monotonic()
     paths = build_cache(ae, ckpt, bags, cache, progress=not args.quiet)
+    named_val = build_cache(ae, ckpt, find_bags(args.val_data), cache, progress=not args.quiet) \
+        if args.val_data and not args.cache_only else []
     ae_digest = weights_digest(ae)   # recorded in every dynamics.pt written (the weights do not change)
     cfg = replace(init.cfg if init is not None else VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
                   **({'learning_rate': args.lr} if args.lr else {}),
@@ -399,10 +405,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.cache_only:
         print(f'train_dynamics: {len(paths)} bags in the cache {cache} ({encode_seconds:.0f} s)')
         return 0
-    n_val = min(max(1, int(len(paths) * args.val_fraction)), len(paths) - 1)
-    order = rng.permutation(len(paths))
-    val_paths = [paths[i] for i in sorted(order[:n_val])]
-    train_paths = [paths[i] for i in sorted(order[n_val:])]
+    if args.val_data:
+        val_paths = named_val
+        train_paths = [p for p in paths if p not in set(named_val)]
+    else:
+        n_val = min(max(1, int(len(paths) * args.val_fraction)), len(paths) - 1)
+        order = rng.permutation(len(paths))
+        val_paths = [paths[i] for i in sorted(order[:n_val])]
+        train_paths = [paths[i] for i in sorted(order[n_val:])]
+    if not train_paths:
+        print('train_dynamics: every --data bag is a --val-data bag: nothing to train on', file=sys.stderr)
+        return 2
     train = build_pairs(train_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold,
                         args.rest_threshold)
     if not val_paths:
@@ -438,6 +451,7 @@ def main(argv: list[str] | None = None) -> int:
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
                    'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
                    'train_pairs_with_push': len(inter), 'val_pairs': len(val),
+                   'val_bags': [p.name.removesuffix('.npz') for p in val_paths],
                    'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
                    'history': history, 'final': history[-1] if history else None}
         (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))

@@ -331,6 +331,32 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     assert extra['rollout_steps'] == 3 and extra['init'] == str(out / 'dynamics.pt')
 
 
+def test_train_dynamics_validates_on_named_bags_and_never_trains_on_them(tmp_path, model):
+    from nerfdyn_model.train_dynamics import main
+    from nerfdyn_sim.datagen import DatagenConfig, generate
+
+    root = tmp_path / 'bags'
+    generate(DatagenConfig(out=str(root), num_objects=2, episodes=2, seed=3, width=32, height=32, max_steps=4),
+             progress=False)
+    ae_path = save_checkpoint(tmp_path / 'ae.pt', model)
+    common = ['--autoencoder', str(ae_path), '--steps', '3', '--batch', '4', '--threads', '1', '--quiet',
+              '--val-rollout-steps', '0', '--cache', str(tmp_path / 'cache')]
+    out = tmp_path / 'run'
+    assert main(['--data', str(root), '--val-data', str(root / 'episode_00001'), '--out', str(out), *common]) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['val_bags'] == ['episode_00001']
+    _, extra = load_dynamics(out / 'dynamics.pt')
+    assert extra['train_bags'] == 1
+    # a validation bag outside --data: all of --data trains
+    assert main(['--data', str(root / 'episode_00000'), '--val-data', str(root / 'episode_00001'),
+                 '--out', str(tmp_path / 'run2'), *common]) == 0
+    assert load_dynamics(tmp_path / 'run2' / 'dynamics.pt')[1]['train_bags'] == 1
+    # nothing left to train on: a clear error, no checkpoint
+    assert main(['--data', str(root / 'episode_00001'), '--val-data', str(root / 'episode_00001'),
+                 '--out', str(tmp_path / 'run3'), *common]) == 2
+    assert not (tmp_path / 'run3' / 'dynamics.pt').exists()
+
+
 def _chain_pairs(k: int = 8, m: int = 3) -> PairSet:
     """Three consecutive pairs of one episode (0 -> 1 -> 2), node 0 the pusher, all nodes touching."""
     g = torch.Generator().manual_seed(1)
