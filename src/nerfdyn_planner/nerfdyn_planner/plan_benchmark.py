@@ -322,9 +322,9 @@ def merge(paths: list[str], out: Path, keep_traces: str = 'all') -> int:
     rows = [t for r in loaded for t in r['tasks']]
     if keep_traces == 'failed':
         rows = prune_traces(rows)
-    keep = ('args', 'seconds', 'machine', 'dynamics')
+    keep = ('args', 'seconds', 'machine', 'dynamics', 'weights_sha256')
     # a merged report merges again: its runs count one by one
-    runs = [run for r in loaded for run in (r['runs'] if 'runs' in r else [{k: r[k] for k in keep}])]
+    runs = [run for r in loaded for run in (r['runs'] if 'runs' in r else [{k: r[k] for k in keep if k in r}])]
     merged_from = [m for p, r in zip(paths, loaded, strict=True) for m in r.get('merged_from', [p])]
     result = {'merged_from': merged_from, 'runs': runs, 'summary': summarize(rows), 'tasks': rows}
     out.mkdir(parents=True, exist_ok=True)
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from tqdm import tqdm
 
-    from nerfdyn_model.checkpoint import CheckpointError
+    from nerfdyn_model.checkpoint import CheckpointError, weights_digest
     from nerfdyn_model.world_model import WorldModel, resolve_bf16
 
     torch.set_num_threads(args.threads)
@@ -379,6 +379,9 @@ def main(argv: list[str] | None = None) -> int:
     for model in models.values():
         if model.pairing_warning:
             print(f'plan_benchmark: warning: {model.pairing_warning}', file=sys.stderr)
+    # which weights ran, so that a report stays readable after the shipped defaults change
+    weights = {'autoencoder': weights_digest(next(iter(models.values())).ae),
+               **{f'dynamics_{v}': weights_digest(m.dyn) for v, m in models.items()}}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(c, n, args.first_seed + i) for c in args.configs for n in args.objects for i in range(args.tasks)]
@@ -399,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
         result = {'args': dict(vars(args)), 'command': command, 'seconds': time.monotonic() - t0,
                   'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
                   'dynamics': {v: asdict(replace(m.dyn.cfg)) for v, m in models.items()},
-                  'summary': summary, 'tasks': rows}
+                  'weights_sha256': weights, 'summary': summary, 'tasks': rows}
         (out / 'plan_benchmark.json').write_text(json.dumps(result, indent=2))   # after every task: partial results
         (out / 'plan_benchmark.md').write_text(markdown(summary, vars(args), [command]))
     print(markdown(summary, vars(args), [command]))

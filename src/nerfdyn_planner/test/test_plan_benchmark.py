@@ -44,6 +44,10 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
         planned = [c for c in task['trace'] if c['status'] == 'replanned']
         assert planned and all('plan_com_path' in c for c in planned), task['trace']
         assert result['args']['steer'] == 0.5
+        # the weights that ran, by digest: the shipped pair here
+        from nerfdyn_model.checkpoint import default_checkpoint, load_checkpoint, weights_digest
+        assert result['weights_sha256']['autoencoder'] == weights_digest(load_checkpoint(default_checkpoint())[0])
+        assert set(result['weights_sha256']) == {'autoencoder', 'dynamics_full'}
         runs.append(str(out))
     merged = tmp_path / 'merged'
     assert plan_benchmark.main(['--merge', *runs, '--out', str(merged)]) == 0
@@ -56,6 +60,7 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
     assert plan_benchmark.main(['--merge', str(merged), runs[0], '--out', str(again)]) == 0
     result = json.loads((again / 'plan_benchmark.json').read_text())
     assert len(result['runs']) == 3 and len(result['tasks']) == 3 and result['merged_from'] == [*runs, runs[0]]
+    assert all('weights_sha256' in run for run in result['runs'])
 
 
 def test_planner_options_reach_their_configs():
