@@ -376,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         ckpt = Path(args.autoencoder) if args.autoencoder else default_checkpoint()
         ae, _ = load_checkpoint(ckpt, bf16=False)   # the latents in fp32, as the planner encodes
         bags = find_bags(args.data)
+        val_bags = find_bags(args.val_data) if args.val_data else []
         if args.init:
             init, init_extra = load_dynamics(args.init)
             if init.cfg.adjacency != VARIANTS[args.variant].adjacency:
@@ -392,9 +393,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cache = Path(args.cache) if args.cache else out.parent / 'latents' / Path(args.data[0]).name
     t0 = time.monotonic()
-    paths = build_cache(ae, ckpt, bags, cache, progress=not args.quiet)
-    named_val = build_cache(ae, ckpt, find_bags(args.val_data), cache, progress=not args.quiet) \
-        if args.val_data and not args.cache_only else []
+    # --val-data bags are encoded (and their occupancy decoded) with the rest; a bag named twice is cached once
+    paths = list(dict.fromkeys(build_cache(ae, ckpt, [*bags, *val_bags], cache, progress=not args.quiet)))
     ae_digest = weights_digest(ae)   # recorded in every dynamics.pt written (the weights do not change)
     cfg = replace(init.cfg if init is not None else VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
                   **({'learning_rate': args.lr} if args.lr else {}),
@@ -405,9 +405,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.cache_only:
         print(f'train_dynamics: {len(paths)} bags in the cache {cache} ({encode_seconds:.0f} s)')
         return 0
-    if args.val_data:
-        val_paths = named_val
-        train_paths = [p for p in paths if p not in set(named_val)]
+    if val_bags:
+        val_names = {bag.name for bag in val_bags}   # the cache keys bags by folder name
+        val_paths = [p for p in paths if p.stem in val_names]
+        train_paths = [p for p in paths if p.stem not in val_names]
     else:
         n_val = min(max(1, int(len(paths) * args.val_fraction)), len(paths) - 1)
         order = rng.permutation(len(paths))

@@ -347,9 +347,11 @@ def test_train_dynamics_validates_on_named_bags_and_never_trains_on_them(tmp_pat
     assert metrics['val_bags'] == ['episode_00001']
     _, extra = load_dynamics(out / 'dynamics.pt')
     assert extra['train_bags'] == 1
-    # a validation bag outside --data: all of --data trains
+    # a validation bag outside --data, into a fresh cache (so its latents and occupancy are made here): all of
+    # --data trains
     assert main(['--data', str(root / 'episode_00000'), '--val-data', str(root / 'episode_00001'),
-                 '--out', str(tmp_path / 'run2'), *common]) == 0
+                 '--out', str(tmp_path / 'run2'), *common, '--cache', str(tmp_path / 'cache2')]) == 0
+    assert json.loads((tmp_path / 'run2' / 'metrics.json').read_text())['val_bags'] == ['episode_00001']
     assert load_dynamics(tmp_path / 'run2' / 'dynamics.pt')[1]['train_bags'] == 1
     # nothing left to train on: a clear error, no checkpoint
     assert main(['--data', str(root / 'episode_00001'), '--val-data', str(root / 'episode_00001'),
