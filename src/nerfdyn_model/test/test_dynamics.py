@@ -416,8 +416,12 @@ def test_latent_lattice_matches_exact_transform_on_shipped_model(bag):
 
 
 def test_place_pusher_puts_its_center_of_mass_where_asked_and_keeps_the_objects(bag):
-    """place_pusher on the shipped model: the pusher's CoM lands within 3 mm of the requested xy, the
-    other nodes are untouched, and a step from the placed state moves the pusher on from there."""
+    """place_pusher on the shipped model: the pusher's CoM lands within half a voxel of the requested xy on
+    each axis, the other nodes are untouched, and a step from the placed state moves the pusher on from there.
+
+    The CoM is the mean of the occupied voxels of a binary grid (1.25 cm in xy), so it moves in steps as the
+    pusher is shifted: half a voxel is the resolution of the representation (measured with the fourth-cycle
+    model over 40 random targets: at most 4.0 mm, 2.2 mm on average along y)."""
     from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint
     from nerfdyn_model.data import load_scene_frames
 
@@ -427,15 +431,17 @@ def test_place_pusher_puts_its_center_of_mass_where_asked_and_keeps_the_objects(
     a = state.pusher
     target = state.com[a, :2].numpy() + np.array([0.03, -0.02])
     placed = wm.place_pusher(state, target)
-    assert np.linalg.norm(placed.com[a, :2].numpy() - target) < 0.003
+    cfg = wm.cfg
+    half_voxel = 0.5 * (np.array(cfg.workspace_max[:2]) - cfg.workspace_min[:2]) / np.array(cfg.grid[:0:-1])
+    assert np.all(np.abs(placed.com[a, :2].numpy() - target) <= half_voxel)
     others = [i for i in range(len(state.labels)) if i != a]
     assert torch.equal(placed.latents[others], state.latents[others])
     assert torch.equal(placed.com[others], state.com[others])
     template = wm.encode_frame(frame).pusher_model                   # a latent from another observation
     again = wm.place_pusher(state, target, template)
-    assert again.pusher_model is template and np.linalg.norm(again.com[a, :2].numpy() - target) < 0.003
+    assert again.pusher_model is template and np.all(np.abs(again.com[a, :2].numpy() - target) <= half_voxel)
     moved = wm.step(placed, (0.02, 0.0))
-    assert np.linalg.norm(moved.com[a, :2].numpy() - (target + [0.02, 0.0])) < 0.003
+    assert np.all(np.abs(moved.com[a, :2].numpy() - (target + [0.02, 0.0])) <= half_voxel)
 
 
 def test_footprint_radii_of_the_shipped_model_match_the_boxes(bag):
