@@ -431,8 +431,7 @@ def test_place_pusher_puts_its_center_of_mass_where_asked_and_keeps_the_objects(
     a = state.pusher
     target = state.com[a, :2].numpy() + np.array([0.03, -0.02])
     placed = wm.place_pusher(state, target)
-    cfg = wm.cfg
-    half_voxel = 0.5 * (np.array(cfg.workspace_max[:2]) - cfg.workspace_min[:2]) / np.array(cfg.grid[:0:-1])
+    half_voxel = 0.5 * wm.ae.encoder.voxel_size[:2].numpy()           # x, y
     assert np.all(np.abs(placed.com[a, :2].numpy() - target) <= half_voxel)
     others = [i for i in range(len(state.labels)) if i != a]
     assert torch.equal(placed.latents[others], state.latents[others])
