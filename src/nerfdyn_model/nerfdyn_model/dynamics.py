@@ -113,6 +113,57 @@ def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0) -> Tensor:
     return overlap & ~eye
 
 
+def shift_grid_xy(occupancy: Tensor, dy: int, dx: int) -> Tensor:
+    """(..., D, H, W) grids moved by (dy, dx) voxels along H (y) and W (x), zero-filled at the edges."""
+    H, W = occupancy.shape[-2:]
+    out = torch.zeros_like(occupancy)
+    ys, yd = (slice(0, H - dy), slice(dy, H)) if dy >= 0 else (slice(-dy, H), slice(0, H + dy))
+    xs, xd = (slice(0, W - dx), slice(dx, W)) if dx >= 0 else (slice(-dx, W), slice(0, W + dx))
+    out[..., yd, xd] = occupancy[..., ys, xs]
+    return out
+
+
+def drift_adjacency_table(occupancy: Tensor, radius: int, max_shift: int) -> Tensor:
+    """A for every relative xy displacement of two objects' grids up to ``max_shift`` voxels.
+
+    ``table[b, i, j, dy + S, dx + S]`` is A_ij after object i has moved (dy, dx) voxels relative to j
+    (``table[..., S, S]`` is :func:`adjacency_from_occupancy`). A rollout uses it to ask whether two
+    objects touch where the model has put them, without decoding the model's latents again.
+
+    Args:
+        occupancy: (B, m, D, H, W) bool.
+    Returns:
+        (B, m, m, 2S+1, 2S+1) bool, zero diagonal.
+    """
+    occ = dilate_occupancy(occupancy, radius)
+    flat = occ.flatten(2).float()                                                   # (B, m, N)
+    S = max_shift
+    table = torch.zeros(*occ.shape[:2], occ.shape[1], 2 * S + 1, 2 * S + 1, dtype=torch.bool)
+    eye = torch.eye(occ.shape[1], dtype=torch.bool, device=occ.device)
+    for dy in range(-S, S + 1):
+        for dx in range(-S, S + 1):
+            moved = shift_grid_xy(occ, dy, dx).flatten(2).float()
+            table[..., dy + S, dx + S] = (torch.bmm(moved, flat.transpose(1, 2)) > 0) & ~eye
+    return table
+
+
+def adjacency_after_drift(table: Tensor, offsets: Tensor) -> Tensor:
+    """A where each object has drifted ``offsets`` voxels from where the table's grids were observed.
+
+    Args:
+        table: (B, m, m, 2S+1, 2S+1) from :func:`drift_adjacency_table`.
+        offsets: (B, m, 2) long, each object's drift as (dy, dx) voxels; relative drifts beyond S are
+            clipped to S (a drift that large has either parted the two or pressed them together).
+    Returns:
+        (B, m, m) bool.
+    """
+    S = (table.shape[-1] - 1) // 2
+    rel = (offsets.unsqueeze(2) - offsets.unsqueeze(1)).clamp(-S, S) + S             # (B, m, m, 2): i relative to j
+    flat = table.flatten(-2)                                                        # (B, m, m, (2S+1)^2)
+    index = (rel[..., 0] * (2 * S + 1) + rel[..., 1]).unsqueeze(-1)
+    return flat.gather(-1, index).squeeze(-1)
+
+
 @dataclass
 class GraphState:
     """A batch of scenes as graphs.

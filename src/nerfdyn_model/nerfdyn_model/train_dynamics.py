@@ -40,8 +40,10 @@ from nerfdyn_model.dynamics import (
     DynamicsConfig,
     GraphState,
     PropagationNetwork,
+    adjacency_after_drift,
     adjacency_from_occupancy,
     carry_prediction,
+    drift_adjacency_table,
     one_step_loss,
     prediction_loss,
 )
@@ -90,6 +92,8 @@ class PairSet:
         adjacency: (P, M, M) bool (dilated, constant within the step); weight: (P, M) loss weights;
         controlled: (P,) the pusher's node; node_mask: (P, M).
         next_pair: (P,) long, the pair (t+1, t+2) of the same episode, -1 where there is none.
+        drift_adjacency: (P, M, M, 2S+1, 2S+1) bool or None, A for relative xy drifts of up to S voxels
+            (:func:`~nerfdyn_model.dynamics.drift_adjacency_table`); voxel_xy: (x, y) voxel size in m.
     """
 
     latents: Tensor
@@ -102,6 +106,8 @@ class PairSet:
     node_mask: Tensor
     start_centers: Tensor
     next_pair: Tensor
+    drift_adjacency: Tensor | None = None
+    voxel_xy: tuple[float, float] = (0.0, 0.0)
 
     def __len__(self) -> int:
         return self.latents.shape[0]
@@ -139,8 +145,12 @@ class PairSet:
 
 
 def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, kappa: float,
-                rest_threshold: float = 0.0) -> PairSet:
+                rest_threshold: float = 0.0, drift_shift: int = 0,
+                voxel_xy: tuple[float, float] = (0.0, 0.0)) -> PairSet:
     """Pairs (t, t+1) of every bag in ``paths``.
+
+    ``drift_shift`` > 0 also tabulates A for relative drifts of up to that many voxels of size
+    ``voxel_xy`` (m), for rollouts whose adjacency follows the model's own predictions.
 
     ``rest_threshold`` > 0 (m): a free node whose encoded center moves less than this in xy gets its own
     encoding at t as the target (rest means no motion; the encoder's frame-to-frame jitter is not a motion
@@ -185,45 +195,66 @@ def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, ka
     weight = torch.from_numpy(np.stack([pad(r[5], (M,)) for r in rows]))
     mask = torch.from_numpy(np.stack([pad(np.ones(len(r[0])), (M,)) for r in rows]) > 0)
     adjacency = torch.zeros(P, M, M, dtype=torch.bool)
+    drift = torch.zeros(P, M, M, 2 * drift_shift + 1, 2 * drift_shift + 1, dtype=torch.bool) if drift_shift else None
     for i in range(0, P, 512):
         chunk = rows[i:i + 512]
         occ = torch.zeros(len(chunk), M, *grid, dtype=torch.bool)
         for j, r in enumerate(chunk):
             occ[j, :len(r[4])] = r[4]
         adjacency[i:i + len(chunk)] = adjacency_from_occupancy(occ, dilation)
+        if drift is not None:
+            drift[i:i + len(chunk)] = drift_adjacency_table(occ, dilation, drift_shift)
     controlled = torch.tensor([r[6] for r in rows], dtype=torch.long)
     start = torch.from_numpy(np.stack([pad(r[7], (M, 3)) for r in rows]))
     where = {k: i for i, k in enumerate(keys)}
     next_pair = torch.tensor([where.get((e, t + 1), -1) for e, t in keys], dtype=torch.long)
-    return PairSet(lat, cen, tl, tc, adjacency, weight, controlled, mask, start, next_pair)
+    return PairSet(lat, cen, tl, tc, adjacency, weight, controlled, mask, start, next_pair, drift,
+                   voxel_xy)
 
 
-def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int) -> list[tuple]:
+def drifted_adjacency(pairs: PairSet, idx: Tensor, centers: Tensor) -> Tensor:
+    """(B, M, M) A of pairs ``idx`` with the nodes where a rollout has put them (``centers`` (B, M, 3) m):
+    the observed grids moved by each node's drift from its observed center, rounded to voxels."""
+    drift = (centers - pairs.centers[idx])[..., :2] / centers.new_tensor(pairs.voxel_xy)
+    offsets = torch.round(drift).long().flip(-1)                                    # (x, y) -> (dy, dx)
+    return adjacency_after_drift(pairs.drift_adjacency[idx], offsets)
+
+
+def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int,
+            follow_drift: bool = False) -> list[tuple]:
     """Roll the GNN out over ``steps`` consecutive pairs from each start pair, feeding its own predictions.
 
     The pusher follows its encodings (as T(q) follows the commands at inference); A at each step is the
-    observed one, dilated (constant within the step, as in one-step training). A chain that reaches its
-    episode's end stops counting.
+    observed one, dilated (constant within the step, as in one-step training), or with ``follow_drift``
+    (needs ``pairs.drift_adjacency``) the observed grids moved to where the rollout has put each node:
+    at inference A comes from the predicted scene, so a box the model pushed too far loses its contact
+    with the pusher, which training on the observed A never shows. A chain that reaches its episode's
+    end stops counting.
     Returns per step (z, c, target_latents, target_centers, weight) with weight 0 past a chain's end.
     """
+    if follow_drift and pairs.drift_adjacency is None:
+        raise ValueError('follow_drift needs pairs built with drift_shift > 0')
     out: list[tuple] = []
     for idx, alive in zip(*pairs.chain(start, steps), strict=True):
         graph, A, tl, tc, w = pairs.batch(idx)
         if out:
             graph = carry_prediction(graph, *out[-1][:2])
+            if follow_drift:
+                A = drifted_adjacency(pairs, idx, graph.centers)
         z, c, _ = net(graph, adjacency=A, quasi_static=False)
         out.append((z, c, tl, tc, w * alive.unsqueeze(1)))
     return out
 
 
-def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int) -> tuple[Tensor, dict]:
+def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int,
+                 follow_drift: bool = False) -> tuple[Tensor, dict]:
     """Mean :func:`prediction_loss` over a ``steps``-step rollout (``steps=1``: the one-step loss).
 
     Why: one-step training never shows the GNN a pusher that has sunk into a box because the box was
     moved too little the step before, so its rollouts lag (boxes moved ~0.6x their true displacement
     over 10 steps). Trained on its own rollouts it learns to catch up."""
     losses, parts = [], []
-    for z, c, tl, tc, w in rollout(net, pairs, start, steps):
+    for z, c, tl, tc, w in rollout(net, pairs, start, steps, follow_drift):
         loss, p = prediction_loss(net, z, c, tl, tc, w)
         losses.append(loss)
         parts.append(p)
@@ -303,6 +334,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
     p.add_argument('--rollout-steps', type=int, default=1,
                    help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
+    p.add_argument('--rollout-adjacency', choices=('observed', 'drifted'), default='observed',
+                   help="A within training rollouts: 'observed' (the recorded contacts) or 'drifted' (the "
+                        'recorded grids moved to where the rollout put each object, as inference sees them); '
+                        'validation rollouts always use the observed A')
+    p.add_argument('--drift-voxels', type=int, default=3,
+                   help="'drifted': the largest relative drift (voxels per axis) told apart")
     p.add_argument('--rest-threshold', type=float, default=0.0,
                    help='training targets: a box whose encoded center moves less than this (m) in xy is held at '
                         'its encoding at t (0 = off: the encodings at t+1)')
@@ -365,6 +402,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--val-rollout-steps must be >= 0')
     if args.rest_threshold < 0:
         parser.error('--rest-threshold must be >= 0')
+    if args.drift_voxels < 1:
+        parser.error('--drift-voxels must be >= 1')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -417,8 +456,12 @@ def main(argv: list[str] | None = None) -> int:
     if not train_paths:
         print('train_dynamics: every --data bag is a --val-data bag: nothing to train on', file=sys.stderr)
         return 2
+    follow_drift = args.rollout_adjacency == 'drifted' and args.rollout_steps > 1
+    _, H, W = ae.cfg.grid
+    extent = np.subtract(ae.cfg.workspace_max, ae.cfg.workspace_min)
     train = build_pairs(train_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold,
-                        args.rest_threshold)
+                        args.rest_threshold, args.drift_voxels if follow_drift else 0,
+                        (float(extent[0] / W), float(extent[1] / H)))
     if not val_paths:
         print('train_dynamics: a single bag: validating on the training pairs', file=sys.stderr)
     val = build_pairs(val_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold) if val_paths else train
@@ -446,7 +489,8 @@ def main(argv: list[str] | None = None) -> int:
     def write(step: int) -> None:
         extra = {'autoencoder_weights_sha256': ae_digest, 'steps': step, 'seed': args.seed,
                  'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
-                 'rest_threshold': args.rest_threshold, 'init': args.init}
+                 'rest_threshold': args.rest_threshold, 'init': args.init,
+                 'rollout_adjacency': args.rollout_adjacency if follow_drift else 'observed'}
         save_dynamics(out / 'dynamics.pt', net, extra)
         metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
@@ -467,7 +511,7 @@ def main(argv: list[str] | None = None) -> int:
         n_inter = round(args.batch * args.push_share) if len(inter) else 0
         idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
                          calm[torch.randint(len(calm), (args.batch - n_inter,))]])
-        loss, parts = rollout_loss(net, train, idx, args.rollout_steps)
+        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -13,12 +13,14 @@ from nerfdyn_model.dynamics import (
     DynamicsConfig,
     GraphState,
     PropagationNetwork,
+    adjacency_after_drift,
     adjacency_from_occupancy,
     carry_prediction,
     dilate_occupancy,
+    drift_adjacency_table,
     one_step_loss,
 )
-from nerfdyn_model.train_dynamics import VARIANTS, PairSet, build_pairs, rollout, rollout_loss
+from nerfdyn_model.train_dynamics import VARIANTS, PairSet, build_pairs, drifted_adjacency, rollout, rollout_loss
 from nerfdyn_model.world_model import WorldModel
 
 
@@ -54,6 +56,32 @@ def _graph(B=2, m=4, k=8, seed=0) -> GraphState:
     g = torch.Generator().manual_seed(seed)
     return GraphState(torch.randn(B, m, k, generator=g), torch.rand(B, m, 3, generator=g) * 0.2,
                       torch.zeros(B, dtype=torch.long), torch.ones(B, m, dtype=torch.bool))
+
+
+def test_drift_table_tells_which_drifts_part_or_join_two_boxes():
+    grid = (4, 16, 16)
+    pusher = _box_grid(grid, (0, 6, 2), (2, 9, 5))          # x 2-4, y 6-8
+    box = _box_grid(grid, (0, 6, 4), (3, 10, 8))            # x 4-7, y 6-9: sharing x = 4 with the pusher
+    far = _box_grid(grid, (0, 6, 9), (3, 10, 12))           # x 9-11: one voxel clear of the box
+    occ = torch.stack([pusher, box, far]).unsqueeze(0)
+    table = drift_adjacency_table(occ, 0, 3)
+    assert table.shape == (1, 3, 3, 7, 7)
+    assert torch.equal(table[..., 3, 3], adjacency_from_occupancy(occ))
+    zero = torch.zeros(1, 3, 2, dtype=torch.long)
+    assert torch.equal(adjacency_after_drift(table, zero), adjacency_from_occupancy(occ))
+
+    def after(box_drift, far_drift=(0, 0)):
+        off = torch.tensor([[[0, 0], list(box_drift), list(far_drift)]])
+        return adjacency_after_drift(table, off)[0]
+
+    assert after((0, 0))[0, 1] and after((0, 0))[1, 0]
+    assert not after((0, 1))[0, 1] and not after((0, 1))[1, 0]   # the box ran ahead of the pusher: parted
+    assert after((0, -2))[0, 1]                                   # pressed into it: still touching
+    assert not after((0, 0))[1, 2] and after((0, 2))[1, 2]        # two voxels closer to the far box: contact
+    assert after((0, 0), (0, -2))[1, 2]                           # the same, the far box moving instead
+    assert after((0, 5), (0, 5))[1, 2] == after((0, 0))[1, 2]     # a common drift changes nothing between them
+    assert not after((0, 9))[0, 1]                                # beyond S: clipped to S, still parted
+    assert not table[0, 0, 0].any()                               # no self-edges
 
 
 def test_quasi_static_rule_keeps_isolated_latents_bit_identical():
@@ -394,6 +422,34 @@ def test_rollout_feeds_predictions_and_stops_at_the_episode_end():
     assert torch.isfinite(loss) and parts['center_mse_cm2'] >= 0
     loss.backward()
     assert all(p.grad is not None for p in net.parameters())
+    with pytest.raises(ValueError, match='drift_shift'):
+        rollout(net, pairs, start, 2, follow_drift=True)
+
+
+def test_drifted_rollout_sees_the_contacts_where_the_model_put_the_objects():
+    net = _net()
+    pairs = _chain_pairs()
+    P, m = pairs.adjacency.shape[:2]
+    # every pair: all nodes touch as long as nobody drifts; a relative drift of a voxel or more parts them
+    table = torch.zeros(P, m, m, 3, 3, dtype=torch.bool)
+    table[..., 1, 1] = pairs.adjacency
+    pairs.drift_adjacency, pairs.voxel_xy = table, (0.01, 0.01)
+    idx = torch.tensor([1])
+    assert torch.equal(drifted_adjacency(pairs, idx, pairs.centers[idx]), pairs.adjacency[idx])
+    moved = pairs.centers[idx].clone()
+    moved[0, 2, 1] += 0.012                                   # node 2 ran 1.2 cm ahead in y
+    A = drifted_adjacency(pairs, idx, moved)[0]
+    assert not A[2].any() and not A[:, 2].any() and A[0, 1] and A[1, 0]
+    start = torch.tensor([0, 1])
+    one, _ = rollout_loss(net, pairs, start, 1, follow_drift=True)   # the first step has no drift yet
+    assert torch.allclose(one, rollout_loss(net, pairs, start, 1)[0])
+    # later steps use the drifted A: the carried predictions drift from the observed centers
+    steps = rollout(net, pairs, start, 2, follow_drift=True)
+    g1, _, *_ = pairs.batch(torch.tensor([1]))
+    carried = carry_prediction(g1, steps[0][0][:1], steps[0][1][:1])
+    A1 = drifted_adjacency(pairs, torch.tensor([1]), carried.centers)
+    z2, c2, _ = net(carried, adjacency=A1, quasi_static=False)
+    assert torch.allclose(z2, steps[1][0][:1]) and torch.allclose(c2, steps[1][1][:1])
 
 
 def test_latent_lattice_matches_exact_transform_on_shipped_model(bag):
