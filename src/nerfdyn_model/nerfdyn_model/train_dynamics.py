@@ -221,15 +221,16 @@ def drifted_adjacency(pairs: PairSet, idx: Tensor, centers: Tensor) -> Tensor:
 
 
 def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int,
-            follow_drift: bool = False) -> list[tuple]:
+            follow_drift: bool = False, quasi_static: bool = False) -> list[tuple]:
     """Roll the GNN out over ``steps`` consecutive pairs from each start pair, feeding its own predictions.
 
     The pusher follows its encodings (as T(q) follows the commands at inference); A at each step is the
     observed one, dilated (constant within the step, as in one-step training), or with ``follow_drift``
     (needs ``pairs.drift_adjacency``) the observed grids moved to where the rollout has put each node:
     at inference A comes from the predicted scene, so a box the model pushed too far loses its contact
-    with the pusher, which training on the observed A never shows. A chain that reaches its episode's
-    end stops counting.
+    with the pusher, which training on the observed A never shows. ``quasi_static`` holds nodes without
+    an incoming edge, as inference does (the one-step stage trains every node, so that it learns rest).
+    A chain that reaches its episode's end stops counting.
     Returns per step (z, c, target_latents, target_centers, weight) with weight 0 past a chain's end.
     """
     if follow_drift and pairs.drift_adjacency is None:
@@ -241,20 +242,20 @@ def rollout(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int,
             graph = carry_prediction(graph, *out[-1][:2])
             if follow_drift:
                 A = drifted_adjacency(pairs, idx, graph.centers)
-        z, c, _ = net(graph, adjacency=A, quasi_static=False)
+        z, c, _ = net(graph, adjacency=A, quasi_static=quasi_static)
         out.append((z, c, tl, tc, w * alive.unsqueeze(1)))
     return out
 
 
 def rollout_loss(net: PropagationNetwork, pairs: PairSet, start: Tensor, steps: int,
-                 follow_drift: bool = False) -> tuple[Tensor, dict]:
+                 follow_drift: bool = False, quasi_static: bool = False) -> tuple[Tensor, dict]:
     """Mean :func:`prediction_loss` over a ``steps``-step rollout (``steps=1``: the one-step loss).
 
     Why: one-step training never shows the GNN a pusher that has sunk into a box because the box was
     moved too little the step before, so its rollouts lag (boxes moved ~0.6x their true displacement
     over 10 steps). Trained on its own rollouts it learns to catch up."""
     losses, parts = [], []
-    for z, c, tl, tc, w in rollout(net, pairs, start, steps, follow_drift):
+    for z, c, tl, tc, w in rollout(net, pairs, start, steps, follow_drift, quasi_static):
         loss, p = prediction_loss(net, z, c, tl, tc, w)
         losses.append(loss)
         parts.append(p)
@@ -338,6 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="A within training rollouts: 'observed' (the recorded contacts) or 'drifted' (the "
                         'recorded grids moved to where the rollout put each object, as inference sees them); '
                         'validation rollouts always use the observed A')
+    p.add_argument('--rollout-quasi-static', action='store_true',
+                   help='training rollouts hold the nodes without an incoming edge, as inference does '
+                        '(default: every node is updated, as in the one-step stage)')
     p.add_argument('--drift-voxels', type=int, default=3,
                    help="'drifted': the largest relative drift (voxels per axis) told apart")
     p.add_argument('--rest-threshold', type=float, default=0.0,
@@ -490,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         extra = {'autoencoder_weights_sha256': ae_digest, 'steps': step, 'seed': args.seed,
                  'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
                  'rest_threshold': args.rest_threshold, 'init': args.init,
-                 'rollout_adjacency': args.rollout_adjacency if follow_drift else 'observed'}
+                 'rollout_adjacency': args.rollout_adjacency if follow_drift else 'observed',
+                 'rollout_quasi_static': args.rollout_quasi_static and args.rollout_steps > 1}
         save_dynamics(out / 'dynamics.pt', net, extra)
         metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
@@ -511,7 +516,8 @@ def main(argv: list[str] | None = None) -> int:
         n_inter = round(args.batch * args.push_share) if len(inter) else 0
         idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
                          calm[torch.randint(len(calm), (args.batch - n_inter,))]])
-        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift)
+        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift,
+                                   args.rollout_quasi_static and args.rollout_steps > 1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

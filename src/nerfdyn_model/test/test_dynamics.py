@@ -586,3 +586,19 @@ def test_windowed_occupancy_equals_reading_the_whole_grid(frames, make_config):
     full = wm.decode_occupancy(latents, centers, boxes)
     assert torch.equal(windowed, full)
     assert full[:2].any() and not full[3].any()
+
+
+def test_quasi_static_rollout_holds_what_no_edge_reaches():
+    net = _net()
+    pairs = _chain_pairs()
+    pairs.adjacency[:, 2, :] = False                           # node 2 touches nothing in any pair
+    pairs.adjacency[:, :, 2] = False
+    start = torch.tensor([0])
+    held = rollout(net, pairs, start, 3, quasi_static=True)
+    free = rollout(net, pairs, start, 3)
+    assert torch.equal(held[0][0][0, 2], pairs.latents[0, 2])  # held at its input, as inference does
+    assert torch.equal(held[2][0][0, 2], pairs.latents[0, 2])  # for the whole rollout
+    assert not torch.equal(free[0][0][0, 2], pairs.latents[0, 2])
+    assert not torch.equal(held[0][0][0, 1], pairs.latents[0, 1])   # node 1 touches the pusher: it moves
+    loss, _ = rollout_loss(net, pairs, start, 3, quasi_static=True)
+    loss.backward()
