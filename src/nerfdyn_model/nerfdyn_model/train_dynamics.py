@@ -201,9 +201,11 @@ def build_pairs(paths: list[Path], grid: tuple[int, int, int], dilation: int, ka
         occ = torch.zeros(len(chunk), M, *grid, dtype=torch.bool)
         for j, r in enumerate(chunk):
             occ[j, :len(r[4])] = r[4]
-        adjacency[i:i + len(chunk)] = adjacency_from_occupancy(occ, dilation)
-        if drift is not None:
+        if drift is None:
+            adjacency[i:i + len(chunk)] = adjacency_from_occupancy(occ, dilation)
+        else:   # the table's zero-drift entry is A itself
             drift[i:i + len(chunk)] = drift_adjacency_table(occ, dilation, drift_shift)
+            adjacency[i:i + len(chunk)] = drift[i:i + len(chunk), ..., drift_shift, drift_shift]
     controlled = torch.tensor([r[6] for r in rows], dtype=torch.long)
     start = torch.from_numpy(np.stack([pad(r[7], (M, 3)) for r in rows]))
     where = {k: i for i, k in enumerate(keys)}
@@ -461,11 +463,10 @@ def main(argv: list[str] | None = None) -> int:
         print('train_dynamics: every --data bag is a --val-data bag: nothing to train on', file=sys.stderr)
         return 2
     follow_drift = args.rollout_adjacency == 'drifted' and args.rollout_steps > 1
-    _, H, W = ae.cfg.grid
-    extent = np.subtract(ae.cfg.workspace_max, ae.cfg.workspace_min)
+    rollout_quasi_static = args.rollout_quasi_static and args.rollout_steps > 1
+    voxel_x, voxel_y = (float(v) for v in ae.encoder.voxel_size[:2])
     train = build_pairs(train_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold,
-                        args.rest_threshold, args.drift_voxels if follow_drift else 0,
-                        (float(extent[0] / W), float(extent[1] / H)))
+                        args.rest_threshold, args.drift_voxels if follow_drift else 0, (voxel_x, voxel_y))
     if not val_paths:
         print('train_dynamics: a single bag: validating on the training pairs', file=sys.stderr)
     val = build_pairs(val_paths, ae.cfg.grid, cfg.train_dilation, cfg.occupancy_threshold) if val_paths else train
@@ -495,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
                  'train_pairs': len(train), 'train_bags': len(train_paths), 'rollout_steps': args.rollout_steps,
                  'rest_threshold': args.rest_threshold, 'init': args.init,
                  'rollout_adjacency': args.rollout_adjacency if follow_drift else 'observed',
-                 'rollout_quasi_static': args.rollout_quasi_static and args.rollout_steps > 1}
+                 'rollout_quasi_static': rollout_quasi_static}
         save_dynamics(out / 'dynamics.pt', net, extra)
         metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
@@ -516,8 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         n_inter = round(args.batch * args.push_share) if len(inter) else 0
         idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
                          calm[torch.randint(len(calm), (args.batch - n_inter,))]])
-        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift,
-                                   args.rollout_quasi_static and args.rollout_steps > 1)
+        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift, rollout_quasi_static)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
