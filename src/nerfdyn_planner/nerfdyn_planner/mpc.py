@@ -21,6 +21,9 @@ from nerfdyn_planner.budget import FAILED_EXECUTIONS, PLANS
 from nerfdyn_planner.rrt import GoalCost, LatentRRT, PlanResult, RRTConfig
 from nerfdyn_planner.tasks import Task
 
+# the reason of a plan whose tree never got better than its root: nothing to execute (the next cycle plans again)
+NO_ACTION_FOUND = 'no action found'
+
 
 @dataclass(frozen=True)
 class MPCConfig:
@@ -136,7 +139,7 @@ class MPCController:
             planning = self._replan(state)
             status = 'replanned'
             if len(self.plan.actions) == 0:
-                return Decision(None, 'no_plan', self.plan, 0, planning, dev, {'reason': 'no action found'})
+                return Decision(None, 'no_plan', self.plan, 0, planning, dev, {'reason': NO_ACTION_FOUND})
         action = self._track(state)
         self.index += 1
         return Decision(action, status, self.plan, self.index, planning, dev)

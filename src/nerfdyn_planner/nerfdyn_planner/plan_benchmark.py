@@ -56,7 +56,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
 
     from nerfdyn_perception.masks import Masker, load_object_table
     from nerfdyn_planner.budget import BudgetConfig
-    from nerfdyn_planner.mpc import MPCConfig
+    from nerfdyn_planner.mpc import NO_ACTION_FOUND, MPCConfig
     from nerfdyn_planner.rrt import RRTConfig
     from nerfdyn_planner.safety import EnvelopeConfig
     from nerfdyn_planner.session import PlanningSession
@@ -79,6 +79,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
                               clock=lambda: clock['now'], budget=budget, **_given(args, *SESSION_OPTIONS))
     t0 = time.monotonic()
     pushes, status, reason = 0, 'timeout', None
+    empty_plans = 0                    # plans whose tree found nothing better than its root
     trace: list[dict] = []
     with PushingCell(CellConfig(), RigConfig(width=args.image_size, height=args.image_size)) as cell:
         cell.build(task.to_scene())
@@ -88,6 +89,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
             obs = observation_from_cell(cell, masker, int(sim_time * 1e9))
             clock['now'] = sim_time        # the simulated world waits while we compute
             res = session.cycle(obs, now_s=sim_time, observation_stamp_s=sim_time)
+            empty_plans += res.reason == NO_ACTION_FOUND
             if args.trace:
                 poses = cell.object_poses()
                 trace.append({'status': res.status, 'reason': res.reason, 'command': _list(res.command),
@@ -133,6 +135,7 @@ def run_task(model, config: str, n: int, seed: int, args) -> dict:
         'budget': summary['budget'], 'planning_seconds': summary['planning_seconds'],
         'first_plan_solved': bool(first.get('solved', False)), 'first_plan_tree_size': first.get('tree_size'),
         'tree_sizes': [p['tree_size'] for p in summary['plans']],
+        'empty_plans': empty_plans,
         'expansions': sum(p['expansions'] for p in summary['plans']),
         'expansion_seconds': sum(p['seconds'] for p in summary['plans']),
         'wall_seconds': time.monotonic() - t0, 'envelope': summary['envelope'],
@@ -170,6 +173,11 @@ def aggregate(rows: list[dict]) -> dict:
         'median_pushes': med([r['pushes'] for r in rows]),
         'median_pushes_successful': med([r['pushes'] for r in rows if r['success']]),
         'ends': {e: sum(r['end'] == e for r in rows) for e in sorted({r['end'] for r in rows})},
+        # solved on the table though the model never said done (the task ended at a budget)
+        'solved_at_a_budget': sum(r['success'] and r['end'] != 'done' for r in rows),
+        # plans that found nothing better than their root, of all plans (rows from before it was recorded lack it)
+        'empty_plan_share': sum(r['empty_plans'] for r in counted) / max(sum(r['replans'] for r in counted), 1)
+        if (counted := [r for r in rows if 'empty_plans' in r]) else None,
     }
 
 

@@ -43,6 +43,11 @@ def test_one_task_writes_json_and_table_and_merge_combines_runs(tmp_path, keep_t
         # a cycle that planned records its plan (a search of 48 nodes may find no action the first time)
         planned = [c for c in task['trace'] if c['status'] == 'replanned']
         assert planned and all('plan_com_path' in c for c in planned), task['trace']
+        # the plans that found nothing are counted, every one a cycle whose reason says so
+        from nerfdyn_planner.mpc import NO_ACTION_FOUND
+        assert task['empty_plans'] == sum(c['reason'] == NO_ACTION_FOUND for c in task['trace']) <= task['replans']
+        assert summary['empty_plan_share'] == task['empty_plans'] / max(task['replans'], 1)
+        assert summary['solved_at_a_budget'] == int(task['success'] and task['end'] != 'done')
         assert result['args']['steer'] == 0.5
         # the weights that ran, by digest: the shipped pair here
         from nerfdyn_model.checkpoint import default_checkpoint, load_checkpoint, weights_digest
