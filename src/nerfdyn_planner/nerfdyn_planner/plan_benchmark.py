@@ -27,7 +27,7 @@ CONFIGS = {'full': ('full', 'nearest'), 'dense': ('dense', 'nearest'), 'control_
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
-               'shortcut', 'border_slack', 'border_drift', 'stuck_pushed_only')
+               'shortcut', 'border_slack', 'border_drift', 'stuck_pushed_only', 'moving_margin')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
@@ -251,6 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='LS-RRT: with objects observed past the border margin, nodes may have this much (m) more '
                         "summed border violation than the observation (0: never more than the parent's); "
                         "default: RRTConfig's")
+    p.add_argument('--moving-margin', type=float,
+                   help='LS-RRT: an object a step moves is kept this much (m) further from the border than the '
+                        "border margin (0: off); default: RRTConfig's")
     p.add_argument('--place-pusher', action=argparse.BooleanOptionalAction,
                    help="put the pusher node where the robot has it, not where the images put it; default: "
                         "PlanningSession's (on)")

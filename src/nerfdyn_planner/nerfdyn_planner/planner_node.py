@@ -138,6 +138,9 @@ PARAMETERS: dict[str, tuple] = {
                                              'take them this much (m, summed) further out, the model\'s jitter '
                                              '(0 = never further than the parent node; 5 mm pushed boxes off the '
                                              'table)', floats(0.0, 0.05)),
+    'moving_margin': (RRTConfig.moving_margin, 'LS-RRT: an object a step moves is kept this much (m) further from '
+                                               'the border than the 4 cm border margin (a pushed box slides on '
+                                               'past where the model stops it; 0 = off)', floats(0.0, 0.1)),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

@@ -86,6 +86,10 @@ class RRTConfig:
     border_drift: bool = False            # keep a child whose border violation grows no more than that of its
                                           # parent's zero-action child: the model's own drift of a resting cluster
                                           # of boxes, which no action causes (one extra model step per such parent)
+    moving_margin: float = 0.0            # m: an object the step moves (more than free_motion) is kept this much
+                                          # further from the border than object_margin: a pushed box slides on past
+                                          # where the model stops it, and one it shoves into a neighbour shoves that
+                                          # on further than predicted (0: off, only object_margin)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
@@ -98,8 +102,8 @@ class RRTConfig:
             raise ValueError(f'node_selection must be one of {NODE_SELECTION}, got {self.node_selection!r}')
         if not (self.contact_tolerance >= 0 and self.step_cost >= 0):
             raise ValueError('contact_tolerance and step_cost must be >= 0 (m)')
-        if not (self.border_slack >= 0 and self.stuck_expansions >= 0):
-            raise ValueError('border_slack (m) and stuck_expansions must be >= 0')
+        if not (self.border_slack >= 0 and self.stuck_expansions >= 0 and self.moving_margin >= 0):
+            raise ValueError('border_slack, moving_margin (m) and stuck_expansions must be >= 0')
         if self.push_rollouts < 0 or self.push_rollout_steps < 1:
             raise ValueError('push_rollouts must be >= 0 and push_rollout_steps >= 1')
         if self.max_samples < 1 or self.batch < 1 or self.max_seconds <= 0 or not self.step > 0:
@@ -375,6 +379,21 @@ class LatentRRT:
         out[:, pusher] = 0.0
         return out
 
+    def moving_toward_border(self, parent: np.ndarray, child: np.ndarray, pusher: int) -> np.ndarray:
+        """(B,) whether a step from centers ``parent`` to ``child`` (B, m, 2) moves an object (by more than
+        ``free_motion``) further beyond the workspace shrunk by ``object_margin + moving_margin``; all False
+        when ``moving_margin`` is 0. The pusher is not an object here."""
+        if self.cfg.moving_margin <= 0:
+            return np.zeros(len(child), bool)
+        lo, hi = self._lo_hi(self.cfg.object_margin + self.cfg.moving_margin)
+
+        def beyond(c: np.ndarray) -> np.ndarray:
+            return (np.clip(lo - c, 0, None) + np.clip(c - hi, 0, None)).sum(-1)
+
+        moved = np.linalg.norm(child - parent, axis=-1) > self.cfg.free_motion
+        moved[:, pusher] = False
+        return (moved & (beyond(child) > beyond(parent) + 1e-4)).any(-1)
+
     def _border_allowance(self, root_violation: float) -> float:
         """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
         there is no slack (then only the parent's counts), else the root's plus ``border_slack``."""
@@ -482,9 +501,10 @@ class LatentRRT:
             child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
+            moving_out = self.moving_toward_border(np.stack([r.com for r in live]), child_com, pusher)
             for n, r in enumerate(live):
-                if self._toward_border(violation[n], r.violation, allowance) and \
-                        not (drift is not None and drift.explains(r.state, violation[n])):
+                if moving_out[n] or (self._toward_border(violation[n], r.violation, allowance) and
+                                     not (drift is not None and drift.explains(r.state, violation[n]))):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -639,10 +659,13 @@ class LatentRRT:
 
         def add(state, c: np.ndarray, cost: int, dist: float, v: float, par: int, act: np.ndarray) -> bool:
             """Insert a child (its centers c (m, 2), cost, distance, border violation v) of node ``par``; a
-            child that pushes an object (further) toward the border is pruned (False); one whose parent
-            is already there (the observation) may still move it back."""
+            child that pushes an object (further) toward the border is pruned (False), and with
+            ``moving_margin`` one that moves an object further into that band; one whose parent is already
+            there (the observation) may still move it back."""
             nonlocal N, solved_at
             if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
+                return False
+            if self.moving_toward_border(com[par][None], c[None], pusher)[0]:
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist

@@ -527,6 +527,45 @@ def test_border_drift_still_prunes_a_push_toward_the_border():
     assert np.all(np.diff(result.com_path[:, 2, 1]) <= 2e-4 + 1e-6)      # only ever the drift
 
 
+def test_moving_margin_prunes_moves_into_the_band_inside_the_border_margin():
+    """With ``moving_margin`` a step that moves an object further into the band between object_margin and
+    object_margin + moving_margin is refused; an object resting there, one moving back out of it, and the
+    pusher are not; 0 turns the rule off."""
+    cfg = RRTConfig(moving_margin=0.02)
+    rrt = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, cfg)
+    band = cfg.workspace_max[1] - cfg.object_margin - 0.01          # 1 cm into the 2 cm band
+    parent = np.array([[[0.0, 0.0], [0.0, band]]] * 4)               # (B, m, 2): the pusher (0), the disc (1)
+    child = parent.copy()
+    child[0, 1, 1] += 0.005                                          # the disc moves outward: pruned
+    child[1, 1, 1] -= 0.005                                          # it moves back inward: kept
+    child[2, 1, 1] += 0.001                                          # below free_motion: resting, kept
+    child[3, 0, 1] += 0.01                                           # only the pusher moves: kept
+    assert rrt.moving_toward_border(parent, child, 0).tolist() == [True, False, False, False]
+    off = LatentRRT(ToyPushModel(), _one_object_task(), NAMES, RRTConfig())
+    assert not off.moving_toward_border(parent, child, 0).any()
+    with pytest.raises(ValueError, match='moving_margin'):
+        RRTConfig(moving_margin=-0.01)
+
+
+def test_plans_keep_a_pushed_object_out_of_the_moving_margin_band():
+    """The disc's goal runs from 1 cm before the band up to the border. Without the rule the greedy push
+    ends 5 mm into the band; with a 2 cm moving margin the plan still solves the task, never moving the
+    disc into the band."""
+    model = ToyPushModel()
+    root = _state((-0.1, 0.0), (-0.04, 0.06))
+    task = Task({'blue': GoalRegion('blue', -0.08, 0.13, 0.0, 0.2)})
+    deepest = []
+    for margin in (0.0, 0.02):
+        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, moving_margin=margin)
+        result = LatentRRT(model, task, NAMES, cfg).plan(root)
+        assert result.solved
+        disc = result.com_path[:, 1]
+        moved = np.linalg.norm(np.diff(disc, axis=0), axis=1) > cfg.free_motion
+        deepest.append(float(disc[1:][moved, 1].max()))
+    limit = RRTConfig().workspace_max[1] - RRTConfig().object_margin - 0.02
+    assert deepest[0] > limit + 0.003 and deepest[1] <= limit + 1e-4
+
+
 def test_border_slack_and_stuck_expansions_are_validated():
     with pytest.raises(ValueError, match='border_slack'):
         RRTConfig(border_slack=-0.001)
