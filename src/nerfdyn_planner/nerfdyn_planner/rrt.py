@@ -89,7 +89,8 @@ class RRTConfig:
     moving_margin: float = 0.0            # m: an object the step moves (more than free_motion) is kept this much
                                           # further from the border than object_margin: a pushed box slides on past
                                           # where the model stops it, and one it shoves into a neighbour shoves that
-                                          # on further than predicted (0: off, only object_margin)
+                                          # on further than predicted (0: off, only object_margin). Moved: more than
+                                          # in the parent's zero-action child (the model's drift is not the action's)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
@@ -148,28 +149,36 @@ class PlanResult:
 
 
 class _DriftBaseline:
-    """The border violation of each parent's zero-action child, stepped once per parent when first asked.
+    """Each parent's zero-action child, stepped once per parent when first asked.
 
     Under the paper's update rule a cluster of boxes resting against each other moves in the model at every
-    step, whatever the pusher does; a child whose violation grows by no more than that drift is not pushing
-    anything toward the border (``RRTConfig.border_drift``)."""
+    step, whatever the pusher does; a child whose border violation grows by no more than that drift is not
+    pushing anything toward the border (``RRTConfig.border_drift``), and an object that moves no more than it
+    does without an action is not being moved by the action (``RRTConfig.moving_margin``)."""
 
     def __init__(self, model, border_violation, enabled: bool) -> None:
         self.model, self.border_violation, self.enabled = model, border_violation, enabled
         self.steps = 0
         self._cache: dict = {}
 
-    def explains(self, state, violation: float) -> bool:
-        """Whether the drift from ``state`` reaches ``violation`` (m). Cached by the state's identity; the
-        entry holds the state, so its id is not reused (by a later state) while the plan runs."""
-        if not self.enabled:
-            return False
+    def _zero_child(self, state) -> tuple:
+        """(state, the zero-action child's border violation (m), its centers (m, 2)). Cached by the state's
+        identity; the entry holds the state, so its id is not reused (by a later state) while the plan runs."""
         key = id(state)
         if key not in self._cache:
             child = self.model.step_batch([state], torch.zeros(1, 2))[0]
             self.steps += 1
-            self._cache[key] = (state, float(self.border_violation(child.com[None, :, :2].cpu().numpy())[0]))
-        return violation <= self._cache[key][1] + 1e-4
+            com = child.com[:, :2].cpu().numpy()
+            self._cache[key] = (state, float(self.border_violation(com[None])[0]), com)
+        return self._cache[key]
+
+    def explains(self, state, violation: float) -> bool:
+        """Whether ``border_drift`` is on and the drift from ``state`` reaches ``violation`` (m)."""
+        return self.enabled and violation <= self._zero_child(state)[1] + 1e-4
+
+    def zero_action_centers(self, state) -> np.ndarray:
+        """(m, 2) the centers one step from ``state`` without an action (whether or not border_drift is on)."""
+        return self._zero_child(state)[2]
 
 
 def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -382,7 +391,8 @@ class LatentRRT:
     def moving_toward_border(self, parent: np.ndarray, child: np.ndarray, pusher: int) -> np.ndarray:
         """(B,) whether a step from centers ``parent`` to ``child`` (B, m, 2) moves an object (by more than
         ``free_motion``) further beyond the workspace shrunk by ``object_margin + moving_margin``; all False
-        when ``moving_margin`` is 0. The pusher is not an object here."""
+        when ``moving_margin`` is 0. The pusher is not an object here. (The search asks again with the
+        parent's zero-action child as ``parent``: the model's drift of a resting box is not the action's.)"""
         if self.cfg.moving_margin <= 0:
             return np.zeros(len(child), bool)
         lo, hi = self._lo_hi(self.cfg.object_margin + self.cfg.moving_margin)
@@ -502,6 +512,9 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             moving_out = self.moving_toward_border(np.stack([r.com for r in live]), child_com, pusher)
+            for n in np.flatnonzero(moving_out) if drift is not None else ():
+                still = drift.zero_action_centers(live[n].state)[None]
+                moving_out[n] = self.moving_toward_border(still, child_com[n][None], pusher)[0]
             for n, r in enumerate(live):
                 if moving_out[n] or (self._toward_border(violation[n], r.violation, allowance) and
                                      not (drift is not None and drift.explains(r.state, violation[n]))):
@@ -665,7 +678,8 @@ class LatentRRT:
             nonlocal N, solved_at
             if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
                 return False
-            if self.moving_toward_border(com[par][None], c[None], pusher)[0]:
+            if self.moving_toward_border(com[par][None], c[None], pusher)[0] and \
+                    self.moving_toward_border(drift.zero_action_centers(states[par])[None], c[None], pusher)[0]:
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist

@@ -566,6 +566,33 @@ def test_plans_keep_a_pushed_object_out_of_the_moving_margin_band():
     assert deepest[0] > limit + 0.003 and deepest[1] <= limit + 1e-4
 
 
+class _CreepingToy(ToyPushModel):
+    """The toy, but the yellow disc (index 2) creeps 3 mm toward +y in every step, pushed or not: more than
+    ``free_motion``, as a learned model can move a box resting in a cluster."""
+
+    def step_batch(self, states, actions):
+        out = super().step_batch(states, actions)
+        for s in out:
+            s.com[2, 1] += 0.003
+        return out
+
+
+def test_moving_margin_leaves_the_models_own_drift_of_a_resting_box_alone():
+    """Yellow rests 1 cm into the band and creeps outward at every step whatever the pusher does: judged
+    against the parent alone every child would be pruned; against the parent's zero-action child none is,
+    and blue's task is solved (with ``border_drift``, which does the same for the border margin it creeps past)."""
+    band = RRTConfig().workspace_max[1] - RRTConfig().object_margin - 0.01
+    root = _state((-0.12, 0.0), (-0.04, 0.0), (-0.1, band))
+    task = Task({'blue': GoalRegion('blue', 0.08, -0.05, 0.17, 0.05)})
+    cfg = RRTConfig(max_samples=600, max_seconds=30, seed=0, moving_margin=0.02, border_drift=True)
+    rrt = LatentRRT(_CreepingToy(), task, NAMES, cfg)
+    parent = root.com[None, :, :2].numpy().astype(np.float64)
+    child = np.stack([c.com[:, :2].numpy() for c in _CreepingToy().step_batch([root], torch.zeros(1, 2))])
+    assert rrt.moving_toward_border(parent, child, 0)[0]             # the creep alone, against the parent
+    result = rrt.plan(root)
+    assert result.solved and result.stats['pruned'] == 0 and result.stats['drift_steps'] > 0
+
+
 def test_border_slack_and_stuck_expansions_are_validated():
     with pytest.raises(ValueError, match='border_slack'):
         RRTConfig(border_slack=-0.001)
