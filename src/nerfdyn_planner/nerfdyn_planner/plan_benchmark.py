@@ -175,9 +175,10 @@ def aggregate(rows: list[dict]) -> dict:
         'ends': {e: sum(r['end'] == e for r in rows) for e in sorted({r['end'] for r in rows})},
         # solved on the table though the model never said done (the task ended at a budget)
         'solved_at_a_budget': sum(r['success'] and r['end'] != 'done' for r in rows),
-        # plans that found nothing better than their root, of all plans (rows from before it was recorded lack it)
-        'empty_plan_share': sum(r['empty_plans'] for r in counted) / max(sum(r['replans'] for r in counted), 1)
-        if (counted := [r for r in rows if 'empty_plans' in r]) else None,
+        # plans that found nothing better than their root, of all plans (None when a row from before it was
+        # recorded is among them)
+        'empty_plan_share': sum(r['empty_plans'] for r in rows) / max(sum(r['replans'] for r in rows), 1)
+        if rows and all('empty_plans' in r for r in rows) else None,
     }
 
 
