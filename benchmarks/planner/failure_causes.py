@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from nerfdyn_planner.mpc import NO_ACTION_FOUND as EMPTY_PLAN
+from nerfdyn_planner.tasks import GoalRegion
 
 TOUCH = 0.07   # m: the box nearest the pusher, its center within this, is taken as the one it touches (boxes are
 #   a few cm across, the pusher 3 cm: touching centers lie up to ~6 cm apart, plus the step just moved)
@@ -43,10 +44,6 @@ def _past(xy, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.any(p < lo) or np.any(p > hi))
 
 
-def _inside(xy, region: dict) -> bool:
-    return region['xmin'] <= xy[0] <= region['xmax'] and region['ymin'] <= xy[1] <= region['ymax']
-
-
 def read_task(task: dict, lo: np.ndarray, hi: np.ndarray) -> dict:
     """The failure reading of one task record with a trace (see the module docstring)."""
     trace, goals = task['trace'], task['goals']
@@ -54,7 +51,7 @@ def read_task(task: dict, lo: np.ndarray, hi: np.ndarray) -> dict:
     last = trace[-1]['true_centers']
     border = []
     for name, region in goals.items():
-        if name not in last or _inside(last[name], region) or not _past(last[name], lo, hi):
+        if name not in last or GoalRegion(name, **region).contains(last[name]) or not _past(last[name], lo, hi):
             continue
         crossed = next(i for i, e in enumerate(trace) if _past(e['true_centers'][name], lo, hi))
         before = trace[max(crossed - 1, 0)]

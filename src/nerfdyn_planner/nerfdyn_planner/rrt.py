@@ -380,10 +380,10 @@ class LatentRRT:
             tangent = -tangent                              # the way that leads behind it
         return tangent + max(clear - dist, 0.0) / clear * r / dist
 
-    def border_violations(self, centers: np.ndarray, pusher: int) -> np.ndarray:
+    def border_violations(self, centers: np.ndarray, pusher: int, margin: float | None = None) -> np.ndarray:
         """(B, m) how far (m, x and y summed) each object's center (B, m, 2) lies beyond the workspace shrunk
-        by ``object_margin``; 0 for the pusher (column ``pusher``)."""
-        lo, hi = self._lo_hi(self.cfg.object_margin)
+        by ``margin`` (default ``object_margin``); 0 for the pusher (column ``pusher``)."""
+        lo, hi = self._lo_hi(self.cfg.object_margin if margin is None else margin)
         out = (np.clip(lo - centers, 0, None) + np.clip(centers - hi, 0, None)).sum(-1)
         out[:, pusher] = 0.0
         return out
@@ -395,14 +395,22 @@ class LatentRRT:
         parent's zero-action child as ``parent``: the model's drift of a resting box is not the action's.)"""
         if self.cfg.moving_margin <= 0:
             return np.zeros(len(child), bool)
-        lo, hi = self._lo_hi(self.cfg.object_margin + self.cfg.moving_margin)
-
-        def beyond(c: np.ndarray) -> np.ndarray:
-            return (np.clip(lo - c, 0, None) + np.clip(c - hi, 0, None)).sum(-1)
-
+        band = self.cfg.object_margin + self.cfg.moving_margin
         moved = np.linalg.norm(child - parent, axis=-1) > self.cfg.free_motion
-        moved[:, pusher] = False
-        return (moved & (beyond(child) > beyond(parent) + 1e-4)).any(-1)
+        deeper = self.border_violations(child, pusher, band) > self.border_violations(parent, pusher, band) + 1e-4
+        return (moved & deeper).any(-1)
+
+    def _moves_into_band(self, parent_state, parent_com: np.ndarray, child_com: np.ndarray, pusher: int,
+                         drift: _DriftBaseline | None) -> bool:
+        """Whether ``moving_margin`` prunes the step from ``parent_state`` (centers parent_com (m, 2)) to a child
+        with centers child_com (m, 2): it moves an object further into the band judged against the parent and,
+        with ``drift``, against the parent's zero-action child too."""
+        if self.cfg.moving_margin <= 0 or not self.moving_toward_border(parent_com[None], child_com[None], pusher)[0]:
+            return False
+        if drift is None:
+            return True
+        return bool(self.moving_toward_border(drift.zero_action_centers(parent_state)[None], child_com[None],
+                                              pusher)[0])
 
     def _border_allowance(self, root_violation: float) -> float:
         """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
@@ -511,13 +519,10 @@ class LatentRRT:
             child_com = np.stack([c.com[:, :2].cpu().numpy() for c in children])
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
-            moving_out = self.moving_toward_border(np.stack([r.com for r in live]), child_com, pusher)
-            for n in np.flatnonzero(moving_out) if drift is not None else ():
-                still = drift.zero_action_centers(live[n].state)[None]
-                moving_out[n] = self.moving_toward_border(still, child_com[n][None], pusher)[0]
             for n, r in enumerate(live):
-                if moving_out[n] or (self._toward_border(violation[n], r.violation, allowance) and
-                                     not (drift is not None and drift.explains(r.state, violation[n]))):
+                if self._moves_into_band(r.state, r.com, child_com[n], pusher, drift) or \
+                        (self._toward_border(violation[n], r.violation, allowance) and
+                         not (drift is not None and drift.explains(r.state, violation[n]))):
                     r.alive = False
                     continue
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
@@ -678,8 +683,7 @@ class LatentRRT:
             nonlocal N, solved_at
             if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
                 return False
-            if self.moving_toward_border(com[par][None], c[None], pusher)[0] and \
-                    self.moving_toward_border(drift.zero_action_centers(states[par])[None], c[None], pusher)[0]:
+            if self._moves_into_band(states[par], com[par], c, pusher, drift):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist
