@@ -136,11 +136,15 @@ class PairSet:
             idx = torch.where(nxt >= 0, nxt, idx)
         return indices, alives
 
-    def moved(self, threshold: float) -> Tensor:
-        """(P,) bool: pairs where some free node's encoded center moves more than ``threshold`` m in xy
-        (a push happened; read off the encodings, no labels)."""
+    def moved_count(self, threshold: float) -> Tensor:
+        """(P,) long: how many free nodes' encoded centers move more than ``threshold`` m in xy (read off
+        the encodings, no labels)."""
         d = (self.target_centers - self.centers)[..., :2].norm(dim=-1)
-        return ((d > threshold) & (self.weight > 0)).any(1)
+        return ((d > threshold) & (self.weight > 0)).sum(1)
+
+    def moved(self, threshold: float) -> Tensor:
+        """(P,) bool: pairs where some free node moves more than ``threshold`` m in xy (a push happened)."""
+        return self.moved_count(threshold) > 0
 
 
 
@@ -294,7 +298,7 @@ def validate_rollout(net: PropagationNetwork, pairs: PairSet, steps: int, thresh
 def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict:
     """Mean loss over pairs, and the center error (cm) of interacting nodes vs a 'stay still' baseline."""
     net.eval()
-    losses, err, still, moved = [], [], [], []
+    losses, err, still, moved, chained = [], [], [], [], []
     for i in range(0, len(pairs), batch):
         idx = torch.arange(i, min(i + batch, len(pairs)))
         graph, A, tl, tc, w = pairs.batch(idx)
@@ -302,11 +306,13 @@ def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict
         losses.append(float(loss) * len(idx))
         _, c, _ = net(graph, adjacency=A, quasi_static=False)
         hit = (A.any(2) & (w > 0))
+        mv = ((graph.centers - tc)[..., :2].norm(dim=-1) > 0.01) & hit
         err.append(((c - tc).norm(dim=-1) * 100)[hit])
         still.append(((graph.centers - tc).norm(dim=-1) * 100)[hit])
-        moved.append(((graph.centers - tc)[..., :2].norm(dim=-1) > 0.01)[hit])
+        moved.append(mv[hit])
+        chained.append((mv.sum(1, keepdim=True) >= 2).expand_as(mv)[hit])   # in a step that moved two or more
     net.train()
-    e, s, mv = torch.cat(err), torch.cat(still), torch.cat(moved)
+    e, s, mv, ch = torch.cat(err), torch.cat(still), torch.cat(moved), torch.cat(chained)
 
     def mean(x):
         return float(x.mean()) if len(x) else float('nan')
@@ -316,7 +322,25 @@ def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict
             'interacting_nodes': len(e),
             # nodes whose encoded center moved > 1 cm: the pushes the GNN must predict
             'moved_center_error_cm': mean(e[mv]), 'moved_center_error_still_baseline_cm': mean(s[mv]),
-            'moved_nodes': int(mv.sum())}
+            'moved_nodes': int(mv.sum()),
+            # the same nodes in steps where two or more objects moved > 1 cm (box pushes box: chains)
+            'chain_center_error_cm': mean(e[mv & ch]), 'chain_center_error_still_baseline_cm': mean(s[mv & ch]),
+            'chain_nodes': int((mv & ch).sum())}
+
+
+def _draw_batch(batch: int, pushed: Tensor, chains: Tensor, calm: Tensor, push_share: float,
+                chain_share: float) -> Tensor:
+    """(batch,) pair indices: ``push_share`` of them drawn from ``pushed``, ``chain_share`` (a part of the
+    pushed share) from ``chains``, the rest from ``calm``; a share whose pool is empty goes to the next."""
+    def draw(pool: Tensor, n: int) -> Tensor:
+        return pool[torch.randint(len(pool), (n,))] if n and len(pool) else pool[:0]
+
+    n_chain = min(round(batch * chain_share), batch) if len(chains) else 0
+    n_push = max(round(batch * push_share) - n_chain, 0) if len(pushed) else 0
+    n_calm = batch - n_chain - n_push
+    if not len(calm):   # every pair moved something: the calm share is drawn from the pushes
+        n_push, n_calm = n_push + n_calm, 0
+    return torch.cat([draw(chains, n_chain), draw(pushed, n_push), draw(calm, n_calm)])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -334,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--push-share', type=float, default=0.5,
                    help='fraction of each batch drawn from pairs where an object moved (pushes are rare)')
     p.add_argument('--push-threshold', type=float, default=0.005, help='xy motion (m) that counts as a push')
+    p.add_argument('--chain-share', type=float, default=0.0,
+                   help='fraction of each batch drawn from pairs where two or more objects moved (one box '
+                        'pushing another; part of --push-share, 0 = no such draw)')
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
     p.add_argument('--rollout-steps', type=int, default=1,
                    help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
@@ -408,6 +435,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--val-rollout-steps must be >= 0')
     if args.rest_threshold < 0:
         parser.error('--rest-threshold must be >= 0')
+    if not 0 <= args.push_share <= 1:
+        parser.error('--push-share must be in [0, 1]')
+    if not 0 <= args.chain_share <= args.push_share:
+        parser.error('--chain-share must be in [0, --push-share]')
     if args.drift_voxels < 1:
         parser.error('--drift-voxels must be >= 1')
     if args.threads > 0:
@@ -478,12 +509,13 @@ def main(argv: list[str] | None = None) -> int:
         net.set_normalisation(train.target_latents.flatten(0, 1)[visible])
     opt = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=args.steps, eta_min=cfg.learning_rate * 0.05)
-    pushed = train.moved(args.push_threshold)
-    inter = pushed.nonzero()[:, 0]
-    calm = (~pushed).nonzero()[:, 0]
+    moved_count = train.moved_count(args.push_threshold)
+    inter = (moved_count > 0).nonzero()[:, 0]
+    chains = (moved_count >= 2).nonzero()[:, 0]
+    calm = (moved_count == 0).nonzero()[:, 0]
     print(f'train_dynamics: {len(train)} training pairs ({int(train.interacting.sum())} with contacts, '
-          f'{len(inter)} with a push), {len(val)} validation, variant {args.variant}, '
-          f'{args.rollout_steps}-step loss, cache {cache}')
+          f'{len(inter)} with a push, {len(chains)} moving two or more), {len(val)} validation, '
+          f'variant {args.variant}, {args.rollout_steps}-step loss, cache {cache}')
 
     def validation() -> dict:
         v = validate(net, val)
@@ -501,7 +533,8 @@ def main(argv: list[str] | None = None) -> int:
         metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
                    'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
-                   'train_pairs_with_push': len(inter), 'val_pairs': len(val),
+                   'train_pairs_with_push': len(inter), 'train_pairs_moving_two_or_more': len(chains),
+                   'val_pairs': len(val),
                    'val_bags': [p.name.removesuffix('.npz') for p in val_paths],
                    'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
                    'history': history, 'final': history[-1] if history else None}
@@ -514,9 +547,7 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(range(1, args.steps + 1), desc=f'train {args.variant}', disable=args.quiet)
     running, step = None, 0
     for step in bar:
-        n_inter = round(args.batch * args.push_share) if len(inter) else 0
-        idx = torch.cat([inter[torch.randint(len(inter), (n_inter,))] if n_inter else inter[:0],
-                         calm[torch.randint(len(calm), (args.batch - n_inter,))]])
+        idx = _draw_batch(args.batch, inter, chains, calm, args.push_share, args.chain_share)
         loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift, rollout_quasi_static)
         opt.zero_grad(set_to_none=True)
         loss.backward()

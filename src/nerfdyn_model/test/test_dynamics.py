@@ -602,3 +602,70 @@ def test_quasi_static_rollout_holds_what_no_edge_reaches():
     assert not torch.equal(held[0][0][0, 1], pairs.latents[0, 1])   # node 1 touches the pusher: it moves
     loss, _ = rollout_loss(net, pairs, start, 3, quasi_static=True)
     loss.backward()
+
+
+def _moving_pairs(moves_cm: list[list[float]], k: int = 8) -> PairSet:
+    """One pair per row of ``moves_cm``: node 0 the pusher (moves 5 cm, weight 0), node i ≥ 1 a box moving
+    that many cm in x; every node touching every other."""
+    P, m = len(moves_cm), len(moves_cm[0]) + 1
+    centers = torch.zeros(P, m, 3)
+    centers[:, :, 0] = torch.arange(m) * 0.1
+    target = centers.clone()
+    target[:, 0, 0] += 0.05
+    target[:, 1:, 0] += torch.tensor(moves_cm) / 100
+    weight = torch.ones(P, m)
+    weight[:, 0] = 0.0
+    g = torch.Generator().manual_seed(2)
+    return PairSet(torch.randn(P, m, k, generator=g), centers, torch.randn(P, m, k, generator=g), target,
+                   ~torch.eye(m, dtype=torch.bool).expand(P, m, m).clone(), weight,
+                   torch.zeros(P, dtype=torch.long), torch.ones(P, m, dtype=torch.bool), centers.clone(),
+                   torch.full((P,), -1))
+
+
+def test_moved_count_counts_boxes_not_the_pusher():
+    pairs = _moving_pairs([[0.0, 0.0], [2.0, 0.2], [2.0, 3.0], [0.6, 0.4]])
+    assert pairs.moved_count(0.005).tolist() == [0, 1, 2, 1]
+    assert pairs.moved(0.005).tolist() == [False, True, True, True]
+    assert pairs.moved_count(0.01).tolist() == [0, 1, 2, 0]
+
+
+def test_draw_batch_shares_and_empty_pools():
+    from nerfdyn_model.train_dynamics import _draw_batch
+
+    pushed, chains, calm = torch.tensor([1, 2, 3]), torch.tensor([3]), torch.tensor([0, 4])
+    torch.manual_seed(0)
+    idx = _draw_batch(100, pushed, chains, calm, push_share=0.5, chain_share=0.2)
+    assert len(idx) == 100
+    assert (idx[:20] == 3).all()                                   # the chain share first
+    assert set(idx[20:50].tolist()) <= {1, 2, 3} and set(idx[50:].tolist()) <= {0, 4}
+    # chain_share 0 draws what the plain push/calm split draws, with the same random numbers
+    torch.manual_seed(5)
+    a = _draw_batch(16, pushed, chains, calm, 0.5, 0.0)
+    torch.manual_seed(5)
+    b = torch.cat([pushed[torch.randint(3, (8,))], calm[torch.randint(2, (8,))]])
+    assert torch.equal(a, b)
+    # no chains recorded: their share goes to the pushes; no calm pairs: the calm share too
+    idx = _draw_batch(10, pushed, chains[:0], calm, 0.5, 0.3)
+    assert len(idx) == 10 and set(idx[:5].tolist()) <= {1, 2, 3} and set(idx[5:].tolist()) <= {0, 4}
+    idx = _draw_batch(10, pushed, chains, calm[:0], 0.5, 0.3)
+    assert len(idx) == 10 and set(idx.tolist()) <= {1, 2, 3}
+
+
+def test_validation_reports_chain_steps_apart():
+    from nerfdyn_model.train_dynamics import validate
+
+    pairs = _moving_pairs([[2.0, 0.0], [2.0, 3.0], [0.0, 0.0]])
+    v = validate(_net(), pairs)
+    assert v['moved_nodes'] == 3 and v['chain_nodes'] == 2          # both boxes of the second pair
+    assert v['chain_center_error_still_baseline_cm'] == pytest.approx(2.5, abs=1e-4)
+    assert np.isfinite(v['chain_center_error_cm'])
+
+
+@pytest.mark.parametrize('shares', [['--chain-share', '0.6', '--push-share', '0.5'], ['--push-share', '1.5'],
+                                    ['--chain-share', '-0.1']])
+def test_train_dynamics_rejects_shares_out_of_range(tmp_path, shares, capsys):
+    from nerfdyn_model.train_dynamics import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(['--data', str(tmp_path), '--out', str(tmp_path / 'run'), *shares])
+    assert exc.value.code == 2 and 'share' in capsys.readouterr().err
