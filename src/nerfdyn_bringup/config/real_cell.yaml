@@ -59,6 +59,7 @@ planner_node:
     border_slack: 0.0                      # m: objects seen past the border margin may go this much further out
     border_drift: false                    # keep children whose border violation is only the model's drift
     moving_margin: 0.0                     # m: a box a step moves is kept this much further from the border
+    push_detour: false                     # push rollouts take a box round another in its way
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
     hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed

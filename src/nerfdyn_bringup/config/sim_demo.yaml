@@ -66,6 +66,7 @@ planner_node:
     border_drift: false                    # keep children whose border violation is only the model's drift
     stuck_pushed_only: false               # a search stuck at its root searches again under pushed_only
     moving_margin: 0.0                     # m: a box a step moves is kept this much further from the border
+    push_detour: false                     # push rollouts take a box round another in its way
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
     hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed

@@ -141,6 +141,8 @@ PARAMETERS: dict[str, tuple] = {
     'moving_margin': (RRTConfig.moving_margin, 'LS-RRT: an object a step moves is kept this much (m) further from '
                                                'the border than the 4 cm border margin (a pushed box slides on '
                                                'past where the model stops it; 0 = off)', floats(0.0, 0.1)),
+    'push_detour': (RRTConfig.push_detour, 'LS-RRT: push rollouts take a box round another lying across its '
+                                           'straight line to its goal instead of shoving that one on', {}),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

@@ -57,6 +57,9 @@ class RRTConfig:
                                           # (each object in turn pushed along its steered line into its region, in
                                           # several orders and aim points) and seed the tree with the best (0: off)
     push_rollout_steps: int = 80          # the longest such sequence, per object to push
+    push_detour: bool = False             # push rollouts take an object round another one lying across its straight
+                                          # line to the aim point (closer than touching plus clearance), instead of
+                                          # shoving that one on (footprint models; off: the straight line)
     step_cost: float = 0.0                # m: an unsolved plan ends at the lowest-cost node whose distance to the goals
                                           # plus this much per step from the root is least (0: the nearest, however
                                           # long its path); a solved plan ends at the first solution
@@ -458,13 +461,42 @@ class LatentRRT:
             return np.clip(xy, lo + inset, hi - inset)
         return region.center + self.rng.uniform(-0.3, 0.3, 2) * region.size
 
+    def detour_point(self, com: np.ndarray, j: int, aim: np.ndarray, pusher: int, radii: np.ndarray) -> np.ndarray:
+        """(2,) where to take object ``j`` next on its way to ``aim`` (2,), centers com (m, 2), footprint radii
+        (m,): ``aim`` itself, or, when another object lies across the straight line to it (its center nearer the
+        line than the two radii plus ``clearance``, between j and the aim), the point sideways of j, away from
+        the first such object, whose line parallel to the old one passes it at the two radii plus twice the
+        clearance. Asked again at every step, the way bends round the object in an arc; the two margins differ
+        so that a line just cleared is not blocked again. (A point beside the object itself would have j cut
+        the corner into it.)"""
+        p = com[j]
+        length = float(np.linalg.norm(aim - p))
+        if length < 1e-6:
+            return aim
+        u = (aim - p) / length
+        normal = np.array([-u[1], u[0]])
+        first = None
+        for k in range(len(com)):
+            if k in (j, pusher):
+                continue
+            along, across = float((com[k] - p) @ u), float((com[k] - p) @ normal)
+            if 0.0 < along < length and abs(across) < radii[j] + radii[k] + self.cfg.clearance and \
+                    (first is None or along < first[0]):
+                first = (along, k, across)
+        if first is None:
+            return aim
+        _, k, across = first
+        side = -1.0 if across > 0 else 1.0
+        return p + side * normal * (float(radii[j] + radii[k] + 2 * self.cfg.clearance) - abs(across))
+
     def push_rollouts(self, root, goal_cost: GoalCost, radii: np.ndarray | None, border_violation, budget: int,
                       deadline: float = np.inf, drift: _DriftBaseline | None = None):
         """Greedy push sequences rolled out in the model from ``root``, for seeding the tree.
 
         Each of ``push_rollouts`` variants takes the objects outside their regions in one order (all
         orders are tried before any repeats) and pushes each toward an aim point in its region (the
-        center, then the nearest point, then jittered points) with :meth:`steer_direction`: round the
+        center, then the nearest point, then jittered points; with ``push_detour`` round an object in the
+        way, :meth:`detour_point`) with :meth:`steer_direction`: round the
         object, onto the line behind it, through it, until the model has it in its region; an object
         knocked out of its region on the way is taken again at the end. A variant stops when it solves
         the task, pushes an object toward the border, makes no progress for 20 steps on one object or
@@ -501,7 +533,8 @@ class LatentRRT:
                     r.alive = False
                     continue
                 target = r.com.copy()
-                target[j] = r.aims[j]
+                target[j] = r.aims[j] if not (cfg.push_detour and radii is not None) else \
+                    self.detour_point(r.com, j, r.aims[j], pusher, radii)
                 touch = float(radii[j] + radii[pusher]) if radii is not None else None
                 d = self.steer_direction(r.com, target, j, pusher, touch)
                 step = self._step_along(d)

@@ -797,3 +797,63 @@ def test_a_re_anchoring_keeps_the_budgets_and_a_new_attempt_refills_them():
     session.reset()
     session.set_pusher_position([-0.12, 0.0, 0.045])
     assert session.cycle(_Obs(s), now_s=12.0, observation_stamp_s=12.0).command is not None
+
+
+class _ChainToy(ToyPushModel):
+    """The toy with disc–disc contact and footprints: a disc that moved shoves a disc it then overlaps along
+    their line of centers until they touch (a few passes, so chains propagate)."""
+
+    def footprint_radii(self, state) -> np.ndarray:
+        radii = np.full(len(state.com), self.r)
+        radii[state.pusher] = self.rp
+        return radii
+
+    def step_batch(self, states, actions):
+        out = super().step_batch(states, actions)
+        for before, after in zip(states, out, strict=True):
+            com = after.com
+            moved = {i for i in range(len(com)) if i != after.pusher and not torch.equal(com[i], before.com[i])}
+            for _ in range(3):
+                for i in list(moved):
+                    for k in range(len(com)):
+                        if k in (i, after.pusher):
+                            continue
+                        d = com[k, :2] - com[i, :2]
+                        if 1e-9 < float(d.norm()) < 2 * self.r:
+                            com[k, :2] = com[i, :2] + d / d.norm() * 2 * self.r
+                            moved.add(k)
+        return out
+
+
+def test_push_detour_takes_a_box_round_a_placed_one_in_its_way():
+    """Blue must go down past yellow, which sits in its own region right on blue's straight line: the plain
+    push rollouts shove yellow out on the way, with push_detour they take blue round it and leave yellow put."""
+    task = Task({'blue': GoalRegion('blue', -0.05, -0.17, 0.05, -0.08),
+                 'yellow': GoalRegion('yellow', -0.05, -0.04, 0.05, 0.04)})
+    root = _state((0.0, 0.15), (0.0, 0.08), (0.0, 0.0))
+    cost, no_border = GoalCost(task, (1, 2, 3), NAMES), lambda c: np.zeros(len(c))
+    model = _ChainToy()
+    radii = model.footprint_radii(root)
+    yellow_moves = {}
+    for detour in (False, True):
+        rrt = LatentRRT(model, task, NAMES, RRTConfig(push_rollouts=2, push_detour=detour, seed=0))
+        branch, _ = rrt.push_rollouts(root, cost, radii, no_border, 2000)
+        coms = branch[2]
+        yellow_moves[detour] = float(np.linalg.norm(coms[:, 2] - root.com[2, :2].numpy(), axis=1).max())
+        if detour:
+            assert branch[3][-1] == 0                       # solved: both discs in their regions
+    assert yellow_moves[True] < RRTConfig.free_motion       # yellow never touched
+    assert yellow_moves[False] > 0.02                       # the straight line shoves it
+
+
+def test_detour_point_is_the_aim_when_the_line_is_clear():
+    rrt = LatentRRT(_ChainToy(), _one_object_task(), NAMES, RRTConfig(push_detour=True))
+    com = np.array([[0.0, 0.15], [0.0, 0.08], [0.10, 0.0]])
+    radii = np.array([0.015, 0.025, 0.025])
+    aim = np.array([0.0, -0.12])
+    assert np.array_equal(rrt.detour_point(com, 1, aim, 0, radii), aim)        # yellow 10 cm off the line
+    com[2] = [0.01, 0.0]                                                       # now across it, right of the line
+    via = rrt.detour_point(com, 1, aim, 0, radii)                              # sideways, away from it
+    assert via == pytest.approx([0.01 - (0.05 + 2 * RRTConfig.clearance), 0.08])
+    com[2] = [0.0, -0.2]                                                       # beyond the aim: not in the way
+    assert np.array_equal(rrt.detour_point(com, 1, aim, 0, radii), aim)
