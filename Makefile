@@ -40,6 +40,8 @@ $(STAMP): $(ROOT)/requirements.txt
 build: $(BUILD_STAMP)
 
 $(BUILD_STAMP): $(STAMP) $(PKG_FILES)
+	@# a source file deleted since the last build leaves a dangling symlink that stops colcon's copy step
+	@[ ! -d $(ROOT)/ros2_ws/build ] || find $(ROOT)/ros2_ws/build -xtype l -delete
 	$(ENV) --no-workspace && cd $(ROOT)/ros2_ws && \
 	  colcon build --symlink-install --event-handlers console_cohesion- summary+
 	@touch $(BUILD_STAMP)
