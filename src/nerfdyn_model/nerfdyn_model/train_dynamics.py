@@ -136,11 +136,15 @@ class PairSet:
             idx = torch.where(nxt >= 0, nxt, idx)
         return indices, alives
 
-    def moved_count(self, threshold: float) -> Tensor:
-        """(P,) long: how many free nodes' encoded centers move more than ``threshold`` m in xy (read off
+    def moved_nodes(self, threshold: float) -> Tensor:
+        """(P, M) bool: the free nodes whose encoded centers move more than ``threshold`` m in xy (read off
         the encodings, no labels)."""
         d = (self.target_centers - self.centers)[..., :2].norm(dim=-1)
-        return ((d > threshold) & (self.weight > 0)).sum(1)
+        return (d > threshold) & (self.weight > 0)
+
+    def moved_count(self, threshold: float) -> Tensor:
+        """(P,) long: how many free nodes move more than ``threshold`` m in xy."""
+        return self.moved_nodes(threshold).sum(1)
 
     def moved(self, threshold: float) -> Tensor:
         """(P,) bool: pairs where some free node moves more than ``threshold`` m in xy (a push happened)."""
@@ -299,6 +303,7 @@ def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict
     """Mean loss over pairs, and the center error (cm) of interacting nodes vs a 'stay still' baseline."""
     net.eval()
     losses, err, still, moved, chained = [], [], [], [], []
+    moved_1cm = pairs.moved_nodes(0.01)
     for i in range(0, len(pairs), batch):
         idx = torch.arange(i, min(i + batch, len(pairs)))
         graph, A, tl, tc, w = pairs.batch(idx)
@@ -306,7 +311,7 @@ def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict
         losses.append(float(loss) * len(idx))
         _, c, _ = net(graph, adjacency=A, quasi_static=False)
         hit = (A.any(2) & (w > 0))
-        mv = ((graph.centers - tc)[..., :2].norm(dim=-1) > 0.01) & hit
+        mv = moved_1cm[idx] & hit
         err.append(((c - tc).norm(dim=-1) * 100)[hit])
         still.append(((graph.centers - tc).norm(dim=-1) * 100)[hit])
         moved.append(mv[hit])

@@ -533,8 +533,8 @@ class LatentRRT:
                     r.alive = False
                     continue
                 target = r.com.copy()
-                target[j] = r.aims[j] if not (cfg.push_detour and radii is not None) else \
-                    self.detour_point(r.com, j, r.aims[j], pusher, radii)
+                target[j] = self.detour_point(r.com, j, r.aims[j], pusher, radii) \
+                    if cfg.push_detour and radii is not None else r.aims[j]
                 touch = float(radii[j] + radii[pusher]) if radii is not None else None
                 d = self.steer_direction(r.com, target, j, pusher, touch)
                 step = self._step_along(d)
