@@ -7,13 +7,15 @@
    grids (the pusher's at t+1) dilated by a box kernel, constant within the step.
 3. Adam on the one-step MSE (normalised latents + centers in cm), or with ``--rollout-steps K`` on the
    mean MSE of K-step rollouts (a departure from the paper, measured: see ``rollout_loss``).
-   ``--init`` starts from a trained checkpoint (fine-tuning). Writes ``--out``/dynamics.pt,
-   metrics.json and a loss curve PNG.
+   ``--init`` starts from a trained checkpoint (fine-tuning). ``--ema D`` validates and writes an
+   exponential moving average of the weights (decay D per step) instead of the last step's weights.
+   Writes ``--out``/dynamics.pt, metrics.json and a loss curve PNG.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import sys
@@ -333,6 +335,18 @@ def validate(net: PropagationNetwork, pairs: PairSet, batch: int = 1024) -> dict
             'chain_nodes': int((mv & ch).sum())}
 
 
+@torch.no_grad()
+def update_average(averaged: PropagationNetwork, net: PropagationNetwork, decay: float) -> None:
+    """One step of the weights' exponential moving average: averaged <- decay * averaged + (1 - decay) * net.
+
+    Buffers (the latent normalisation) are copied: they are not trained.
+    """
+    for a, p in zip(averaged.parameters(), net.parameters(), strict=True):
+        a.lerp_(p, 1.0 - decay)
+    for a, b in zip(averaged.buffers(), net.buffers(), strict=True):
+        a.copy_(b)
+
+
 def _draw_batch(batch: int, pushed: Tensor, chains: Tensor, calm: Tensor, push_share: float,
                 chain_share: float) -> Tensor:
     """(batch,) pair indices: ``push_share`` of them drawn from ``pushed``, ``chain_share`` (a part of the
@@ -381,6 +395,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--rest-threshold', type=float, default=0.0,
                    help='training targets: a box whose encoded center moves less than this (m) in xy is held at '
                         'its encoding at t (0 = off: the encodings at t+1)')
+    p.add_argument('--ema', type=float, default=0.0,
+                   help='write (and validate) an exponential moving average of the weights with this decay per '
+                        'step, e.g. 0.99 (0 = off: the last step\'s weights); the last step\'s weights then go to '
+                        'dynamics_last.pt, validated at the end')
     p.add_argument('--init', help='start from this dynamics checkpoint (fine-tuning; keeps its normalisation)')
     p.add_argument('--val-rollout-steps', type=int, default=8,
                    help='also validate the center error after rollouts this long (0 = off)')
@@ -446,6 +464,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--chain-share must be in [0, --push-share]')
     if args.drift_voxels < 1:
         parser.error('--drift-voxels must be >= 1')
+    if not 0 <= args.ema < 1:
+        parser.error('--ema must be in [0, 1)')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -522,10 +542,14 @@ def main(argv: list[str] | None = None) -> int:
           f'{len(inter)} with a push, {len(chains)} moving two or more), {len(val)} validation, '
           f'variant {args.variant}, {args.rollout_steps}-step loss, cache {cache}')
 
-    def validation() -> dict:
-        v = validate(net, val)
+    # --ema: the averaged copy is what is validated and written; the optimiser steps ``net``
+    averaged = copy.deepcopy(net) if args.ema else net
+
+    def validation(model: PropagationNetwork | None = None) -> dict:
+        model = averaged if model is None else model
+        v = validate(model, val)
         if args.val_rollout_steps:
-            v['rollout'] = validate_rollout(net, val, args.val_rollout_steps, args.push_threshold)
+            v['rollout'] = validate_rollout(model, val, args.val_rollout_steps, args.push_threshold)
         return v
 
     def write(step: int) -> None:
@@ -534,7 +558,9 @@ def main(argv: list[str] | None = None) -> int:
                  'rest_threshold': args.rest_threshold, 'init': args.init,
                  'rollout_adjacency': args.rollout_adjacency if follow_drift else 'observed',
                  'rollout_quasi_static': rollout_quasi_static}
-        save_dynamics(out / 'dynamics.pt', net, extra)
+        save_dynamics(out / 'dynamics.pt', averaged, {**extra, 'ema_decay': args.ema})
+        if args.ema:
+            save_dynamics(out / 'dynamics_last.pt', net, {**extra, 'ema_decay': 0.0})
         metrics = {'variant': args.variant, 'config': cfg.to_dict(), 'args': vars(args), 'autoencoder': str(ckpt),
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
                    'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
@@ -542,10 +568,11 @@ def main(argv: list[str] | None = None) -> int:
                    'val_pairs': len(val),
                    'val_bags': [p.name.removesuffix('.npz') for p in val_paths],
                    'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
-                   'history': history, 'final': history[-1] if history else None}
+                   'history': history, 'final': history[-1] if history else None, 'last_weights_val': last_val}
         (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
 
     history: list[dict] = []
+    last_val: dict | None = None    # --ema: the last step's weights, validated once at the end
     if init is not None:
         history.append({'step': 0, 'train_loss': None, 'seconds': 0.0, 'val': validation()})
     t_train = time.monotonic()
@@ -558,6 +585,8 @@ def main(argv: list[str] | None = None) -> int:
         loss.backward()
         opt.step()
         sched.step()
+        if args.ema:
+            update_average(averaged, net, args.ema)
         running = float(loss.detach()) if running is None else 0.98 * running + 0.02 * float(loss.detach())
         bar.set_postfix(loss=f'{running:.4f}', center=f'{parts["center_mse_cm2"]:.3f}')
         last = step == args.steps or (args.minutes and time.monotonic() - t_train > args.minutes * 60)
@@ -567,6 +596,9 @@ def main(argv: list[str] | None = None) -> int:
             write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
         if last:
             break
+    if args.ema and step:
+        last_val = validation(net)
+        write(step)
     if step == 0:    # no training step ran (--steps 0): the loop wrote nothing
         write(step)
     if history:

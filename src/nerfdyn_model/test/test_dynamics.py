@@ -358,6 +358,22 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
     _, extra = load_dynamics(tuned / 'dynamics.pt')
     assert extra['rollout_steps'] == 3 and extra['init'] == str(out / 'dynamics.pt')
 
+    # --ema: dynamics.pt holds the weights' moving average, dynamics_last.pt the last step's; both validated
+    averaged = tmp_path / 'averaged'
+    rc = main(['--data', str(bag_root), '--out', str(averaged), '--autoencoder', str(ae_path), '--steps', '20',
+               '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01', '--init',
+               str(out / 'dynamics.pt'), '--ema', '0.9'])
+    assert rc == 0
+    ema_net, ema_extra = load_dynamics(averaged / 'dynamics.pt')
+    last_net, last_extra = load_dynamics(averaged / 'dynamics_last.pt')
+    init_net, _ = load_dynamics(out / 'dynamics.pt')
+    assert ema_extra['ema_decay'] == 0.9 and last_extra['ema_decay'] == 0.0
+    ema_w, last_w, init_w = (torch.cat([p.flatten() for p in n.parameters()]) for n in (ema_net, last_net, init_net))
+    assert not torch.equal(ema_w, last_w) and not torch.equal(ema_w, init_w)
+    ema_metrics = json.loads((averaged / 'metrics.json').read_text())
+    assert np.isfinite(ema_metrics['last_weights_val']['loss'])
+    assert ema_metrics['last_weights_val']['loss'] != ema_metrics['final']['val']['loss']
+
 
 def test_train_dynamics_validates_on_named_bags_and_never_trains_on_them(tmp_path, model):
     from nerfdyn_model.train_dynamics import main
@@ -669,3 +685,24 @@ def test_train_dynamics_rejects_shares_out_of_range(tmp_path, shares, capsys):
     with pytest.raises(SystemExit) as exc:
         main(['--data', str(tmp_path), '--out', str(tmp_path / 'run'), *shares])
     assert exc.value.code == 2 and 'share' in capsys.readouterr().err
+
+
+def test_weight_average_moves_a_share_towards_the_trained_weights():
+    from nerfdyn_model.train_dynamics import update_average
+
+    net, averaged = PropagationNetwork(VARIANTS['full']), PropagationNetwork(VARIANTS['full'])
+    before = [p.detach().clone() for p in averaged.parameters()]
+    update_average(averaged, net, 0.75)
+    for a, b, p in zip(averaged.parameters(), before, net.parameters(), strict=True):
+        assert torch.allclose(a, 0.75 * b + 0.25 * p, atol=1e-6)
+    for a, b in zip(averaged.buffers(), net.buffers(), strict=True):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize('decay', ['1.0', '-0.5'])
+def test_train_dynamics_rejects_an_ema_decay_out_of_range(tmp_path, decay, capsys):
+    from nerfdyn_model.train_dynamics import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(['--data', str(tmp_path), '--out', str(tmp_path / 'run'), '--ema', decay])
+    assert exc.value.code == 2 and '--ema' in capsys.readouterr().err
