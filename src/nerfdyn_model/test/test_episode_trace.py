@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import runpy
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +19,9 @@ from nerfdyn_perception.masks import Masker, load_object_table
 SCRIPT = Path(__file__).resolve().parents[3] / 'benchmarks' / 'model' / 'episode_trace.py'
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location('episode_trace', SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def _main():
+    """The script's ``main`` (a benchmark script, not a module of the package)."""
+    return runpy.run_path(str(SCRIPT))['main']
 
 
 def test_trace_rows_are_the_simulators_and_the_models_centers(tmp_path, bag, model):
@@ -31,8 +29,8 @@ def test_trace_rows_are_the_simulators_and_the_models_centers(tmp_path, bag, mod
     net = PropagationNetwork(DynamicsConfig(latent_dim=model.cfg.latent_dim))
     dyn_path = save_dynamics(tmp_path / 'dyn.pt', net)
     out = tmp_path / 'trace.json'
-    trace = _load()
-    assert trace.main(['--data', str(bag), '--autoencoder', str(ae_path), '--dynamics', str(dyn_path),
+    trace = _main()
+    assert trace(['--data', str(bag), '--autoencoder', str(ae_path), '--dynamics', str(dyn_path),
                        '--steps', '2', '--json', str(out)]) == 0
     episodes = json.loads(out.read_text())['episodes']
     assert len(episodes) == 1 and len(episodes[0]['steps']) == 3
@@ -52,13 +50,13 @@ def test_trace_rows_are_the_simulators_and_the_models_centers(tmp_path, bag, mod
                                                     abs=0.02)
 
     # an error floor no episode reaches: nothing traced, still exit 0
-    assert trace.main(['--data', str(bag), '--autoencoder', str(ae_path), '--dynamics', str(dyn_path),
-                       '--steps', '2', '--min-error', '1e6', '--json', str(out)]) == 0
+    assert trace(['--data', str(bag), '--autoencoder', str(ae_path), '--dynamics', str(dyn_path),
+                  '--steps', '2', '--min-error', '1e6', '--json', str(out)]) == 0
     assert json.loads(out.read_text())['episodes'] == []
 
 
 def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path, bag, capsys):
     bad = tmp_path / 'bad.pt'
     bad.write_bytes(b'not a checkpoint')
-    assert _load().main(['--data', str(bag), '--autoencoder', str(bad), '--steps', '2']) == 2
+    assert _main()(['--data', str(bag), '--autoencoder', str(bad), '--steps', '2']) == 2
     assert 'episode_trace:' in capsys.readouterr().err
