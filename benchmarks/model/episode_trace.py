@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         labels = list(frames[0].object_labels)
         names = [masker.table.names[k - 1] for k in labels]
+        start = frames[0].gt_centers[:, :2] * 100     # (m, 2), in the order of ``labels``
         steps = []
         for t, state in enumerate(ro.states):
             rows = {}
@@ -82,11 +83,10 @@ def main(argv: list[str] | None = None) -> int:
                 if k not in frames[t].object_labels:
                     continue
                 true = frames[t].gt_centers[frames[t].object_labels.index(k)][:2] * 100
-                start = frames[0].gt_centers[frames[0].object_labels.index(k)][:2] * 100
                 pred = state.com.numpy()[i][:2] * 100
                 rows[names[i]] = {'true_cm': true.round(2).tolist(), 'model_cm': pred.round(2).tolist(),
                                   'error_cm': round(float(np.linalg.norm(pred - true)), 2),
-                                  'true_motion_cm': round(float(np.linalg.norm(true - start)), 2)}
+                                  'true_motion_cm': round(float(np.linalg.norm(true - start[i])), 2)}
             steps.append(rows)
         traces.append({'bag': str(bag), 'error_cm': round(float(ro.com_error_cm[args.steps]), 3), 'steps': steps})
         print(f'{bag.name}: mean box error at step {args.steps} {ro.com_error_cm[args.steps]:.2f} cm '

@@ -593,12 +593,11 @@ def main(argv: list[str] | None = None) -> int:
         if step % 200 == 0 or last:
             history.append({'step': step, 'train_loss': running, 'seconds': time.monotonic() - t_train,
                             'val': validation()})
+            if last and args.ema:
+                last_val = validation(net)
             write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
         if last:
             break
-    if args.ema and step:
-        last_val = validation(net)
-        write(step)
     if step == 0:    # no training step ran (--steps 0): the loop wrote nothing
         write(step)
     if history:

@@ -31,7 +31,7 @@ def test_trace_rows_are_the_simulators_and_the_models_centers(tmp_path, bag, mod
     out = tmp_path / 'trace.json'
     trace = _main()
     assert trace(['--data', str(bag), '--autoencoder', str(ae_path), '--dynamics', str(dyn_path),
-                       '--steps', '2', '--json', str(out)]) == 0
+                  '--steps', '2', '--json', str(out)]) == 0
     episodes = json.loads(out.read_text())['episodes']
     assert len(episodes) == 1 and len(episodes[0]['steps']) == 3
 
@@ -45,6 +45,8 @@ def test_trace_rows_are_the_simulators_and_the_models_centers(tmp_path, bag, mod
             row = rows[masker.table.names[k - 1]]
             true = frames[t].gt_centers[frames[t].object_labels.index(k)][:2] * 100
             assert row['true_cm'] == pytest.approx(true, abs=0.01)
+            start = frames[0].gt_centers[i][:2] * 100
+            assert row['true_motion_cm'] == pytest.approx(np.linalg.norm(true - start), abs=0.01)
             assert row['model_cm'] == pytest.approx(ro.states[t].com.numpy()[i][:2] * 100, abs=0.01)
             assert row['error_cm'] == pytest.approx(np.linalg.norm(np.subtract(row['model_cm'], row['true_cm'])),
                                                     abs=0.02)
