@@ -148,6 +148,14 @@ class PairSet:
         """(P,) long: how many free nodes move more than ``threshold`` m in xy."""
         return self.moved_nodes(threshold).sum(1)
 
+    def travel(self, steps: int) -> Tensor:
+        """(P,) the farthest xy distance (m) a free node's encoded center goes over the ``steps`` pairs from
+        each pair on (fewer where the episode ends first): how long a push the start sees."""
+        indices, _ = self.chain(torch.arange(len(self)), steps)
+        last = indices[-1]
+        d = (self.target_centers[last] - self.centers)[..., :2].norm(dim=-1)
+        return torch.where((self.weight > 0) & (self.weight[last] > 0), d, torch.zeros_like(d)).amax(1)
+
     def moved(self, threshold: float) -> Tensor:
         """(P,) bool: pairs where some free node moves more than ``threshold`` m in xy (a push happened)."""
         return self.moved_count(threshold) > 0
@@ -347,19 +355,26 @@ def update_average(averaged: PropagationNetwork, net: PropagationNetwork, decay:
         a.copy_(b)
 
 
-def _draw_batch(batch: int, pushed: Tensor, chains: Tensor, calm: Tensor, push_share: float,
-                chain_share: float) -> Tensor:
-    """(batch,) pair indices: ``push_share`` of them drawn from ``pushed``, ``chain_share`` (a part of the
-    pushed share) from ``chains``, the rest from ``calm``; a share whose pool is empty goes to the next."""
+def _draw_batch(batch: int, pushed: Tensor, calm: Tensor, push_share: float,
+                special: tuple[tuple[Tensor, float], ...] = ()) -> Tensor:
+    """(batch,) pair indices: ``push_share`` of them drawn from ``pushed``, the rest from ``calm``. Each
+    ``(pool, share)`` of ``special`` (pools inside ``pushed``: chains, long pushes) takes its share of the
+    pushed part first, in order; a share whose pool is empty goes to the plain pushes, the calm share to the
+    pushes when no pair is calm."""
     def draw(pool: Tensor, n: int) -> Tensor:
         return pool[torch.randint(len(pool), (n,))] if n and len(pool) else pool[:0]
 
-    n_chain = min(round(batch * chain_share), batch) if len(chains) else 0
-    n_push = max(round(batch * push_share) - n_chain, 0) if len(pushed) else 0
-    n_calm = batch - n_chain - n_push
+    counts, left = [], batch
+    for pool, share in special:
+        n = min(round(batch * share), left) if len(pool) else 0
+        counts.append(n)
+        left -= n
+    n_push = max(round(batch * push_share) - (batch - left), 0) if len(pushed) else 0
+    n_calm = left - n_push
     if not len(calm):   # every pair moved something: the calm share is drawn from the pushes
         n_push, n_calm = n_push + n_calm, 0
-    return torch.cat([draw(chains, n_chain), draw(pushed, n_push), draw(calm, n_calm)])
+    drawn = [draw(pool, n) for (pool, _), n in zip(special, counts, strict=True)]
+    return torch.cat([*drawn, draw(pushed, n_push), draw(calm, n_calm)])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -380,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--chain-share', type=float, default=0.0,
                    help='fraction of each batch drawn from pairs where two or more objects moved (one box '
                         'pushing another; part of --push-share, 0 = no such draw)')
+    p.add_argument('--long-push-share', type=float, default=0.0,
+                   help='fraction of each batch drawn from start pairs whose next --rollout-steps steps carry a '
+                        'box farther than --long-push-distance (sustained pushes; part of --push-share, 0 = off)')
+    p.add_argument('--long-push-distance', type=float, default=0.1,
+                   help='xy travel (m) within the rollout that makes a start a long push')
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
     p.add_argument('--rollout-steps', type=int, default=1,
                    help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
@@ -462,6 +482,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--push-share must be in [0, 1]')
     if not 0 <= args.chain_share <= args.push_share:
         parser.error('--chain-share must be in [0, --push-share]')
+    if not 0 <= args.long_push_share <= args.push_share - args.chain_share + 1e-9:
+        parser.error('--long-push-share must be in [0, --push-share - --chain-share]')
+    if args.long_push_distance <= 0:
+        parser.error('--long-push-distance must be > 0')
     if args.drift_voxels < 1:
         parser.error('--drift-voxels must be >= 1')
     if not 0 <= args.ema < 1:
@@ -538,8 +562,10 @@ def main(argv: list[str] | None = None) -> int:
     inter = (moved_count > 0).nonzero()[:, 0]
     chains = (moved_count >= 2).nonzero()[:, 0]
     calm = (moved_count == 0).nonzero()[:, 0]
+    long_pushes = (train.travel(args.rollout_steps) > args.long_push_distance).nonzero()[:, 0]
     print(f'train_dynamics: {len(train)} training pairs ({int(train.interacting.sum())} with contacts, '
-          f'{len(inter)} with a push, {len(chains)} moving two or more), {len(val)} validation, '
+          f'{len(inter)} with a push, {len(chains)} moving two or more, {len(long_pushes)} starting a push '
+          f'longer than {args.long_push_distance * 100:g} cm), {len(val)} validation, '
           f'variant {args.variant}, {args.rollout_steps}-step loss, cache {cache}')
 
     # --ema: the averaged copy is what is validated and written; the optimiser steps ``net``
@@ -565,6 +591,7 @@ def main(argv: list[str] | None = None) -> int:
                    'encode_and_occupancy_seconds': encode_seconds, 'train_seconds': time.monotonic() - t_train,
                    'train_pairs': len(train), 'train_pairs_with_contacts': int(train.interacting.sum()),
                    'train_pairs_with_push': len(inter), 'train_pairs_moving_two_or_more': len(chains),
+                   'train_pairs_starting_long_push': len(long_pushes),
                    'val_pairs': len(val),
                    'val_bags': [p.name.removesuffix('.npz') for p in val_paths],
                    'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
@@ -579,7 +606,8 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(range(1, args.steps + 1), desc=f'train {args.variant}', disable=args.quiet)
     running, step = None, 0
     for step in bar:
-        idx = _draw_batch(args.batch, inter, chains, calm, args.push_share, args.chain_share)
+        idx = _draw_batch(args.batch, inter, calm, args.push_share,
+                          ((chains, args.chain_share), (long_pushes, args.long_push_share)))
         loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift, rollout_quasi_static)
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -650,21 +650,40 @@ def test_draw_batch_shares_and_empty_pools():
 
     pushed, chains, calm = torch.tensor([1, 2, 3]), torch.tensor([3]), torch.tensor([0, 4])
     torch.manual_seed(0)
-    idx = _draw_batch(100, pushed, chains, calm, push_share=0.5, chain_share=0.2)
+    idx = _draw_batch(100, pushed, calm, 0.5, ((chains, 0.2),))
     assert len(idx) == 100
     assert (idx[:20] == 3).all()                                   # the chain share first
     assert set(idx[20:50].tolist()) <= {1, 2, 3} and set(idx[50:].tolist()) <= {0, 4}
-    # chain_share 0 draws what the plain push/calm split draws, with the same random numbers
-    torch.manual_seed(5)
-    a = _draw_batch(16, pushed, chains, calm, 0.5, 0.0)
+    # no special pool, or special shares of 0, draw what the plain push/calm split draws, same random numbers
     torch.manual_seed(5)
     b = torch.cat([pushed[torch.randint(3, (8,))], calm[torch.randint(2, (8,))]])
-    assert torch.equal(a, b)
+    for special in ((), ((chains, 0.0), (pushed[:1], 0.0))):
+        torch.manual_seed(5)
+        assert torch.equal(_draw_batch(16, pushed, calm, 0.5, special), b)
     # no chains recorded: their share goes to the pushes; no calm pairs: the calm share too
-    idx = _draw_batch(10, pushed, chains[:0], calm, 0.5, 0.3)
+    idx = _draw_batch(10, pushed, calm, 0.5, ((chains[:0], 0.3),))
     assert len(idx) == 10 and set(idx[:5].tolist()) <= {1, 2, 3} and set(idx[5:].tolist()) <= {0, 4}
-    idx = _draw_batch(10, pushed, chains, calm[:0], 0.5, 0.3)
+    idx = _draw_batch(10, pushed, calm[:0], 0.5, ((chains, 0.3),))
     assert len(idx) == 10 and set(idx.tolist()) <= {1, 2, 3}
+    # two special pools take their shares in order, the plain pushes what is left of the push share
+    idx = _draw_batch(20, pushed, calm, 0.5, ((chains, 0.1), (torch.tensor([2]), 0.25)))
+    assert (idx[:2] == 3).all() and (idx[2:7] == 2).all()
+    assert set(idx[7:10].tolist()) <= {1, 2, 3} and set(idx[10:].tolist()) <= {0, 4}
+
+
+def test_travel_is_the_farthest_box_motion_over_the_next_steps():
+    pairs = _moving_pairs([[2.0, 0.0], [3.0, 0.0], [0.0, 1.0]])     # one episode of three steps
+    for i in (1, 2):    # each pair starts where the one before ended
+        offset = pairs.target_centers[i - 1] - pairs.centers[i]
+        pairs.centers[i] += offset
+        pairs.target_centers[i] += offset
+    pairs.next_pair = torch.tensor([1, 2, -1])
+    cm = lambda steps: (pairs.travel(steps) * 100).tolist()      # noqa: E731
+    assert cm(1) == pytest.approx([2.0, 3.0, 1.0])                  # the pusher (weight 0) never counts
+    assert cm(2) == pytest.approx([5.0, 3.0, 1.0])                  # the last pair: the episode ends
+    assert cm(3)[0] == pytest.approx(5.0)
+    pairs.weight[2, 1] = 0.0                                         # box 1 unseen at the chain's end
+    assert cm(3)[0] == pytest.approx(1.0)
 
 
 def test_validation_reports_chain_steps_apart():
@@ -677,14 +696,18 @@ def test_validation_reports_chain_steps_apart():
     assert np.isfinite(v['chain_center_error_cm'])
 
 
-@pytest.mark.parametrize('shares', [['--chain-share', '0.6', '--push-share', '0.5'], ['--push-share', '1.5'],
-                                    ['--chain-share', '-0.1']])
-def test_train_dynamics_rejects_shares_out_of_range(tmp_path, shares, capsys):
+@pytest.mark.parametrize(('shares', 'message'), [
+    (['--chain-share', '0.6', '--push-share', '0.5'], '--chain-share must be'),
+    (['--push-share', '1.5'], '--push-share must be'),
+    (['--chain-share', '-0.1'], '--chain-share must be'),
+    (['--chain-share', '0.25', '--long-push-share', '0.3'], '--long-push-share must be'),
+    (['--long-push-share', '0.25', '--long-push-distance', '0'], '--long-push-distance must be')])
+def test_train_dynamics_rejects_shares_out_of_range(tmp_path, shares, message, capsys):
     from nerfdyn_model.train_dynamics import main
 
     with pytest.raises(SystemExit) as exc:
         main(['--data', str(tmp_path), '--out', str(tmp_path / 'run'), *shares])
-    assert exc.value.code == 2 and 'share' in capsys.readouterr().err
+    assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_weight_average_moves_a_share_towards_the_trained_weights():
