@@ -22,6 +22,8 @@ from nerfdyn_model.world_model import SceneState, WorldModel
 VARIANTS: dict[str, tuple[str, dict]] = {
     'full': ('full', {}),
     'A_once_dilated': ('full', {'adjacency': 'once'}),
+    # A re-estimated at every message-passing step (the paper), its grids dilated as in training (ours)
+    'A_dilated': ('full', {'inference_dilation': 1}),
     'no_quasi_static': ('full', {'quasi_static': False}),
     'pushed_only': ('full', {'pushed_only': True}),
     'dense_A': ('dense', {}),

@@ -76,7 +76,8 @@ def test_planner_options_reach_their_configs():
     args = plan_benchmark.build_parser().parse_args(
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
-         '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour'])
+         '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour',
+         '--inference-dilation', '1'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
@@ -109,3 +110,23 @@ def test_merge_keeps_only_the_failed_tasks_traces_without_planned_paths(tmp_path
     assert 'trace' not in failed[0] and failed[1]['trace'] == [{k: v for k, v in cycle.items()
                                                                 if k != 'plan_com_path'}, {'status': 'tracking'}]
     assert json.loads((run / 'plan_benchmark.json').read_text())['tasks'] == tasks       # the run is untouched
+
+
+def test_inference_dilation_reaches_the_full_model_only(tmp_path, monkeypatch, capsys, keep_torch_threads):
+    from nerfdyn_model.checkpoint import CheckpointError
+    from nerfdyn_model.world_model import WorldModel
+
+    base = ['--objects', '1', '--tasks', '1', '--configs', 'full', 'dense', '--quiet', '--out', str(tmp_path)]
+    assert plan_benchmark.main([*base, '--inference-dilation', '-1']) == 2
+    assert '--inference-dilation must be >= 0' in capsys.readouterr().err
+    loads = {}
+
+    def load(autoencoder=None, dynamics=None, variant='full', **kwargs):
+        loads[variant] = kwargs
+        if len(loads) == 2:
+            raise CheckpointError('stop here')     # both loads seen: no search needed
+        return None
+
+    monkeypatch.setattr(WorldModel, 'load', staticmethod(load))
+    assert plan_benchmark.main([*base, '--inference-dilation', '1']) == 2
+    assert loads['full']['inference_dilation'] == 1 and 'inference_dilation' not in loads['dense']
