@@ -85,13 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--threads', type=int, default=1)
     p.add_argument('--autoencoder', help='autoencoder checkpoint (default: the shipped one)')
     p.add_argument('--dynamics', help='dynamics checkpoint (default: the shipped full model)')
+    p.add_argument('--inference-dilation', type=int,
+                   help="occupancy grids dilated by this many voxels when A is estimated (default: the checkpoint's)")
     p.add_argument('--out', default=str(OUT))
     args = p.parse_args(argv)
+    if args.inference_dilation is not None and args.inference_dilation < 0:
+        p.error('--inference-dilation must be >= 0')
     torch.set_num_threads(args.threads)
     from nerfdyn_model.world_model import WorldModel
     from nerfdyn_perception.masks import Masker, load_object_table
 
-    model = WorldModel.load(args.autoencoder, args.dynamics)
+    model = WorldModel.load(args.autoencoder, args.dynamics, **(
+        {} if args.inference_dilation is None else {'inference_dilation': args.inference_dilation}))
     masker = Masker(load_object_table())
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.tasks):
@@ -105,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     ratio = np.array([r['own_template_displacement_m'] / r['true_displacement_m'] for r in rows
                       if r['true_displacement_m'] > 0.01])
     summary = {'tasks': len(rows), 'autoencoder': args.autoencoder or 'shipped',
-               'dynamics': args.dynamics or 'shipped full',
+               'dynamics': args.dynamics or 'shipped full', 'inference_dilation': model.dyn.cfg.inference_dilation,
                'own_template_error_mean_m': float(own.mean()),
                'own_displacement_ratio_median': float(np.median(ratio)) if len(ratio) else None,
                'far_template_error_mean_m': float(far.mean()), 'own_template_error_median_m': float(np.median(own)),
