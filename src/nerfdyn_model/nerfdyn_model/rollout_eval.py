@@ -24,6 +24,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     'A_once_dilated': ('full', {'adjacency': 'once'}),
     # A re-estimated at every message-passing step (the paper), its grids dilated as in training (ours)
     'A_dilated': ('full', {'inference_dilation': 1}),
+    'A_dilated_pushed_only': ('full', {'inference_dilation': 1, 'pushed_only': True}),
     'no_quasi_static': ('full', {'quasi_static': False}),
     'pushed_only': ('full', {'pushed_only': True}),
     'dense_A': ('dense', {}),

@@ -70,3 +70,17 @@ def test_evaluate_writes_intervals_weighted_means_and_every_episodes_curve(tmp_p
     assert curve['ci95'][1] is None                                       # one episode: no interval
     assert curve['weighted_mean_steps_1_20'] is not None
     assert (out / 'com_error.png').is_file()
+
+
+def test_every_rollout_variant_names_config_fields():
+    """Each evaluate variant's overrides are DynamicsConfig fields (a wrong name would fail mid-evaluation)."""
+    from dataclasses import replace
+
+    from nerfdyn_model.dynamics import DynamicsConfig
+    from nerfdyn_model.rollout_eval import VARIANTS
+
+    for name, (base, overrides) in VARIANTS.items():
+        assert base in ('full', 'dense'), name
+        cfg = replace(DynamicsConfig(), **overrides)
+        assert all(getattr(cfg, k) == v for k, v in overrides.items())
+    assert VARIANTS['A_dilated'][1] == {'inference_dilation': 1}
