@@ -1,5 +1,8 @@
 """Clean shutdown (issue 20): every node and CLI, stopped at random moments of its work, exits 0 with no traceback.
 
+The batch commands (datagen, train_autoencoder, train_dynamics, plan_benchmark) are stopped mid-work too, and what
+they had done is on disk afterwards: finished episodes, the checkpoint of the step reached, the finished tasks.
+
 A stop is SIGINT to the process's group (what Ctrl-C and the launchers send), SIGINT twice (a terminal's
 Ctrl-C under ``ros2 launch`` sends two, the terminal's and launch's; the second lands in the clean-up), or
 SIGTERM (launch's escalation). sim_node and mask_node are stopped 5 times each, model_node mid-encode and
@@ -12,6 +15,7 @@ The exit codes are printed (``-s``) for the record.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import re
@@ -212,3 +216,102 @@ def test_the_pip_launcher_stops_the_whole_graph_cleanly(tmp_path):
         for pid in children.values():
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(pid, signal.SIGKILL)
+
+
+# --- the batch commands: a stop keeps the work done and says how to go on --------------------------------------
+
+def _wait_for(predicate, timeout: float, proc: Proc, what: str) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.running():
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f'{proc.name}: no {what} within {timeout:g} s; log:\n{proc.log()}')
+
+
+def _complete_episodes(out) -> list[str]:
+    return sorted(p.name for p in out.glob('episode_*') if p.is_dir())
+
+
+def test_datagen_stopped_keeps_finished_episodes_and_resume_makes_the_same_set(tmp_path):
+    """Two workers, a double Ctrl-C once the first episodes are out: the finished bags stay, the unfinished ones
+    go, and ``--resume`` generates the rest; every bag then equals the one an uninterrupted run writes."""
+    graph = RosGraph(tmp_path)
+    out, args = tmp_path / 'set', ('--objects', '2', '--seed', '7', '--max-steps', '8', '--quiet')
+    gen = graph.start('nerfdyn_sim', 'datagen', '--out', str(out), '--episodes', '400', '--workers', '2', *args)
+    _wait_for(lambda: len(_complete_episodes(out)) >= 2, 120, gen, 'finished episode')
+    _assert_clean([('int_twice', _stop(gen, 'int_twice', random.Random(3)), gen)])
+    kept = _complete_episodes(out)
+    assert 2 <= len(kept) < 400 and 'datagen: stopped;' in gen.log(), gen.log()
+    assert not (out / '.partial').exists(), 'the unfinished episodes are removed'
+    rest = graph.start('nerfdyn_sim', 'datagen', '--out', str(out), '--episodes', '12', '--workers', '2', '--resume',
+                       *args)
+    assert rest.popen.wait(120) == 0, rest.log()
+    assert set(_complete_episodes(out)) >= {f'episode_{i:05d}' for i in range(12)}
+    once = tmp_path / 'once'   # the reference: the same episodes in one run
+    ref = graph.start('nerfdyn_sim', 'datagen', '--out', str(once), '--episodes', '12', '--workers', '1', *args)
+    assert ref.popen.wait(120) == 0, ref.log()
+    for name in _complete_episodes(once):   # the messages (the sidecar names each run's own --out)
+        assert _messages(out / name) == _messages(once / name), name
+
+
+def _messages(bag) -> list[tuple[str, int, bytes]]:
+    with open(next(bag.glob('*.mcap')), 'rb') as f:
+        return [(ch.topic, msg.log_time, msg.data) for _, ch, msg in make_reader(f).iter_messages()]
+
+
+@pytest.fixture(scope='module')
+def small_set(tmp_path_factory):
+    """Three short two-box episodes for the training commands."""
+    from nerfdyn_sim.datagen import DatagenConfig, generate
+
+    out = tmp_path_factory.mktemp('batch') / 'set'
+    generate(DatagenConfig(out=str(out), num_objects=2, episodes=3, seed=11, max_steps=8, workers=1), progress=False)
+    return out
+
+
+def test_train_autoencoder_stopped_saves_its_step_and_resume_goes_on(tmp_path, small_set):
+    graph = RosGraph(tmp_path)
+    out = tmp_path / 'ae'
+    common = ('--data', str(small_set), '--out', str(out), '--checkpoint-every', '100000', '--holdout-frames', '2',
+              '--preview-every', '100000', '--log-every', '1', '--threads', '1', '--quiet')
+    train = graph.start('nerfdyn_model', 'train_autoencoder', *common, '--steps', '100000')
+    graph.wait_for_log(train, 'train_autoencoder: config', timeout=120)
+    time.sleep(3.0)   # some steps
+    _assert_clean([('int', _stop(train, 'int', random.Random(4)), train)])
+    stopped = re.search(r'train_autoencoder: stopped at step (\d+)', train.log())
+    assert stopped, train.log()
+    step = int(stopped.group(1))
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['step'] == step and not metrics['final']
+    resumed = graph.start('nerfdyn_model', 'train_autoencoder', *common, '--steps', str(step + 2), '--resume')
+    assert resumed.popen.wait(180) == 0, resumed.log()
+    assert json.loads((out / 'metrics.json').read_text())['step'] == step + 2
+
+
+def test_train_dynamics_stopped_writes_the_weights_it_reached(tmp_path, small_set):
+    graph = RosGraph(tmp_path)
+    out = tmp_path / 'dyn'
+    train = graph.start('nerfdyn_model', 'train_dynamics', '--data', str(small_set), '--cache', str(tmp_path / 'cache'),
+                        '--out', str(out), '--steps', '100000', '--batch', '8', '--threads', '1', '--quiet')
+    graph.wait_for_log(train, 'training pairs', timeout=180)
+    time.sleep(2.0)
+    _assert_clean([('term', _stop(train, 'term', random.Random(5)), train)])
+    stopped = re.search(r'train_dynamics: stopped at step (\d+)', train.log())
+    assert stopped, train.log()
+    from nerfdyn_model.checkpoint import load_dynamics
+
+    _, extra = load_dynamics(out / 'dynamics.pt')
+    assert extra['steps'] == int(stopped.group(1))
+
+
+def test_plan_benchmark_stopped_keeps_the_finished_tasks(tmp_path):
+    graph = RosGraph(tmp_path)
+    out = tmp_path / 'bench'
+    bench = graph.start('nerfdyn_planner', 'plan_benchmark', '--objects', '1', '--tasks', '50', '--configs', 'full',
+                        '--max-samples', '48', '--max-seconds', '2', '--max-pushes', '2', '--pushes-per-box', '3',
+                        '--max-cycles', '4', '--max-replans', '2', '--quiet', '--out', str(out))
+    _wait_for(lambda: (out / 'plan_benchmark.json').is_file(), 240, bench, 'finished task')
+    _assert_clean([('int_twice', _stop(bench, 'int_twice', random.Random(6)), bench)])
+    tasks = json.loads((out / 'plan_benchmark.json').read_text())['tasks']
+    assert 1 <= len(tasks) < 50 and 'plan_benchmark: stopped in task' in bench.log(), bench.log()

@@ -24,6 +24,8 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from nerfdyn_common.messages import TYPESTORE, TopicSpec
 
 SIDECAR = 'nerfdyn.yaml'
+# datagen writes each bag in this folder of its set and moves it out when complete; readers skip it.
+PARTIAL_DIR = '.partial'
 CUSTOM_DATA_KEY = 'nerfdyn'
 
 

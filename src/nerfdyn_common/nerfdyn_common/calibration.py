@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nerfdyn_common.clean_stop import write_text_atomic
 from nerfdyn_common.topics import WORLD_FRAME, camera_info_topic, image_topic
 
 _CAMERA_KEYS = {'name', 'image_topic', 'camera_info_topic', 'width', 'height', 'K', 'world_from_camera'}
@@ -336,10 +337,7 @@ def write_calibration(path: str | os.PathLike, cameras: Sequence[PinholeCamera],
     """Write atomically (readers never see a half-written file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + '.tmp')
-    tmp.write_text(calibration_yaml(cameras, frame_id))
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(path, calibration_yaml(cameras, frame_id))
 
 
 # ---------------------------------------------------------------------- live camera_info

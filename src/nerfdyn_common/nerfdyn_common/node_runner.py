@@ -35,7 +35,6 @@ import argparse
 import contextlib
 import faulthandler
 import io
-import signal
 import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -53,9 +52,9 @@ from rclpy.publisher import Publisher
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.utilities import get_default_context, remove_ros_args
 
+from nerfdyn_common.clean_stop import StopSignals
 from nerfdyn_common.processes import STACK_DUMP_SIGNAL
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # What rclpy raises when it is used while (or after) its context goes down, or on a destroyed entity.
 SHUTDOWN_ERRORS: tuple[type[Exception], ...] = (_rclpy.RCLError, InvalidHandle)
 
@@ -115,51 +114,6 @@ def on_clock_jump_back(node: Node, tolerance_ns: int, callback: Callable[[int], 
     threshold = JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-int(tolerance_ns)),
                               on_clock_change=False)
     return node.get_clock().create_jump_callback(threshold, post_callback=post)
-
-
-def ignore_stop_signals() -> None:
-    """SIGINT and SIGTERM ignored from now on, through the interpreter's teardown (main thread only).
-
-    For a process that has finished its clean-up: Python resets the handlers it installed to the default
-    action while it tears down (threads, modules, DDS), where a late second Ctrl-C would kill it with -2.
-    """
-    for s in STOP_SIGNALS:
-        signal.signal(s, signal.SIG_IGN)
-
-
-class StopSignals:
-    """SIGINT and SIGTERM while active: the first raises ``KeyboardInterrupt``, every later one is ignored.
-
-    A context manager for the main thread (elsewhere Python cannot set handlers and it does nothing); on exit
-    the previous handlers come back, or with ``restore=False`` both signals stay ignored (SIG_IGN, which the
-    interpreter's teardown keeps). Set ``stopping`` to ignore signals from then on without the
-    ``KeyboardInterrupt`` (the clean-up has begun). ``received`` lists the signals seen, in order.
-    """
-
-    def __init__(self, restore: bool = True) -> None:
-        self.restore = restore
-        self.stopping = False
-        self.received: list[int] = []
-        self._previous: dict[int, Any] = {}
-
-    def __call__(self, signum: int, _frame: object) -> None:
-        self.received.append(signum)
-        if not self.stopping:
-            self.stopping = True
-            raise KeyboardInterrupt
-
-    def __enter__(self) -> StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = {s: signal.signal(s, self) for s in STOP_SIGNALS}
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        if self._previous and not self.restore:
-            ignore_stop_signals()
-        elif self.restore:
-            for s, handler in self._previous.items():
-                signal.signal(s, handler)
-        self._previous = {}
 
 
 def parse_node_arguments(prog: str, description: str, parameters: Mapping[str, tuple], argv: Sequence[str]) -> None:

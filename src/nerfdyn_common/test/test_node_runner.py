@@ -20,7 +20,8 @@ import rclpy
 from rclpy.exceptions import InvalidHandle
 from std_msgs.msg import String
 
-from nerfdyn_common.node_runner import GuardedPublisher, StopSignals, guarded_publisher, run_node
+from nerfdyn_common.clean_stop import StopSignals
+from nerfdyn_common.node_runner import GuardedPublisher, guarded_publisher, run_node
 
 # Domain ids out of the range the graph tests take (nerfdyn_common.processes.unique_domain_id: 1..101).
 DOMAIN = 215

@@ -68,10 +68,15 @@ def pairing_mismatch(autoencoder: CompositionalAutoencoder, dynamics_extra: dict
 
 def save_checkpoint(path: str | os.PathLike, model: CompositionalAutoencoder, extra: dict | None = None) -> Path:
     """Write atomically: weights, config and ``extra`` (plain numbers/strings only)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {'format': FORMAT, 'version': VERSION, 'config': model.cfg.to_dict(),
                'state_dict': {k: v.detach().cpu() for k, v in model.state_dict().items()}, 'extra': extra or {}}
+    return torch_save_atomic(payload, path)
+
+
+def torch_save_atomic(payload: object, path: str | os.PathLike) -> Path:
+    """``torch.save`` through a temporary file and a rename: a run stopped halfway keeps the previous file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + '.tmp')
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -156,14 +161,9 @@ def load_checkpoint(path: str | os.PathLike, expect: AutoencoderConfig | None = 
 
 def save_dynamics(path: str | os.PathLike, net: PropagationNetwork, extra: dict | None = None) -> Path:
     """Write a dynamics checkpoint atomically (``extra`` records the autoencoder it was trained on)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {'format': DYNAMICS_FORMAT, 'version': VERSION, 'config': net.cfg.to_dict(),
                'state_dict': {k: v.detach().cpu() for k, v in net.state_dict().items()}, 'extra': extra or {}}
-    tmp = path.with_suffix(path.suffix + '.tmp')
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    return path
+    return torch_save_atomic(payload, path)
 
 
 def load_dynamics(path: str | os.PathLike, **overrides) -> tuple[PropagationNetwork, dict]:

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from nerfdyn_common.bag import PARTIAL_DIR
 from nerfdyn_common.dataset import Frame, load_episode
 from nerfdyn_model.autoencoder import TrainingSample
 from nerfdyn_model.config import AutoencoderConfig
@@ -99,15 +100,16 @@ def load_scene_frames(bags: list[Path], cfg: AutoencoderConfig, every: int = 1, 
 
 
 def find_bags(paths: list[str]) -> list[Path]:
-    """Bag directories named directly or found (``metadata.yaml`` or ``*.mcap``) under the given folders."""
+    """Bag directories named directly or found (``metadata.yaml`` or ``*.mcap``) under the given folders
+    (not those in a ``.partial`` folder: episodes datagen did not finish)."""
     bags: list[Path] = []
     for p in map(Path, paths):
         if not p.exists():
             raise FileNotFoundError(f'{p} does not exist')
         if (p / 'metadata.yaml').is_file() or any(p.glob('*.mcap')):
             bags.append(p)
-        else:
-            bags += sorted({m.parent for m in p.rglob('*.mcap')})
+        else:   # an unfinished datagen episode (its run was killed) is not a bag of the set
+            bags += sorted({m.parent for m in p.rglob('*.mcap') if PARTIAL_DIR not in m.relative_to(p).parts})
     if not bags:
         raise FileNotFoundError(f'no bags under {", ".join(paths)}')
     return bags

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
 from nerfdyn_model.checkpoint import (
     CheckpointError,
@@ -144,6 +145,7 @@ def _png(path: Path, rgb: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor((np.clip(rgb, 0, 1) * 255).round().astype(np.uint8), cv2.COLOR_RGB2BGR))
 
 
+@stops_cleanly('evaluate')
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

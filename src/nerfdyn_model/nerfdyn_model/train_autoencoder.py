@@ -25,8 +25,9 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
+from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, TrainingSample, psnr
-from nerfdyn_model.checkpoint import load_checkpoint, save_checkpoint
+from nerfdyn_model.checkpoint import load_checkpoint, save_checkpoint, torch_save_atomic
 from nerfdyn_model.config import CONFIGS, named_config
 from nerfdyn_model.data import SceneFrame, find_bags, load_scene_frames, target_and_mask, training_sample
 
@@ -129,6 +130,7 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+@stops_cleanly('train_autoencoder')
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     distributed = 'WORLD_SIZE' in os.environ and int(os.environ['WORLD_SIZE']) > 1
@@ -213,54 +215,62 @@ def main(argv: list[str] | None = None) -> int:
         save_checkpoint(out / 'checkpoint.pt', model, {**init_extra, 'step': step, 'train_seconds': seconds,
                                                        'train_cpu_seconds': cpu_spent, 'seed': args.seed,
                                                        'command': ' '.join(sys.argv)})
-        torch.save({'optimizer': optimizer.state_dict(), 'step': step}, out / 'train_state.pt')
+        torch_save_atomic({'optimizer': optimizer.state_dict(), 'step': step}, out / 'train_state.pt')
         held_mse = evaluate_held(model, held[:8], device, cfg) if held else float('nan')
         metrics = {'config': cfg.to_dict(), 'step': step, 'train_seconds': seconds, 'train_cpu_seconds': cpu_spent,
                    'steps_per_second': (step - start_step) / max(time.monotonic() - t_start, 1e-9),
                    'held_out_ray_psnr': psnr(held_mse), 'frames': len(train), 'world_size': world,
                    'threads': torch.get_num_threads(), 'final': final, 'history': history}
-        (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+        write_text_atomic(out / 'metrics.json', json.dumps(metrics, indent=2))
 
-    while step < args.steps:
-        stop = (bool(args.minutes) and time.monotonic() - t_start > args.minutes * 60) or \
-            (bool(args.cpu_minutes) and cpu_spent > args.cpu_minutes * 60)
-        if distributed:   # rank 0's clock decides for everyone, or a rank is left waiting in a collective
-            flag = torch.tensor([float(stop)], device=device if device.type == 'cuda' else 'cpu')
-            dist.broadcast(flag, src=0)
-            stop = bool(flag.item())
-        if stop:
-            break
-        cpu_at = time.process_time()
-        model.train()
-        for group in optimizer.param_groups:
-            group['lr'] = rate(step, cpu_spent)
-        batch = [draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)]
-        loss, rgb = net(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        optimizer.step()
-        step += 1
-        # the log's PSNR is photometric whatever else the loss holds
-        window.append(float(((rgb.detach() - torch.cat([b.target_rgb for b in batch])) ** 2).mean()))
-        cpu_spent += time.process_time() - cpu_at
-        if main_process and snapshots and cpu_spent >= snapshots[0] * 60:
-            save_checkpoint(out / f'snapshot_{snapshots.pop(0):g}cpumin.pt', model,
-                            {'step': step, 'train_cpu_seconds': cpu_spent, 'seed': args.seed,
-                             'train_seconds': spent_before + time.monotonic() - t_start})
-        bar.update()
-        if step % args.log_every == 0 and main_process:
-            mse = float(np.mean(window))
-            window.clear()
-            history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start,
-                            'cpu_seconds': cpu_spent, 'loss': mse,
-                            'psnr': psnr(mse), 'lr': optimizer.param_groups[0]['lr']})
-            bar.set_postfix(loss=f'{mse:.4f}', psnr=f'{psnr(mse):.1f}dB')
-        if main_process and step % args.checkpoint_every == 0:
+    try:
+        while step < args.steps:
+            stop = (bool(args.minutes) and time.monotonic() - t_start > args.minutes * 60) or \
+                (bool(args.cpu_minutes) and cpu_spent > args.cpu_minutes * 60)
+            if distributed:   # rank 0's clock decides for everyone, or a rank is left waiting in a collective
+                flag = torch.tensor([float(stop)], device=device if device.type == 'cuda' else 'cpu')
+                dist.broadcast(flag, src=0)
+                stop = bool(flag.item())
+            if stop:
+                break
+            cpu_at = time.process_time()
+            model.train()
+            for group in optimizer.param_groups:
+                group['lr'] = rate(step, cpu_spent)
+            batch = [draw_sample(train, scene_cfg, rng, device) for _ in range(cfg.scenes_per_step)]
+            loss, rgb = net(batch)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            optimizer.step()
+            step += 1
+            # the log's PSNR is photometric whatever else the loss holds
+            window.append(float(((rgb.detach() - torch.cat([b.target_rgb for b in batch])) ** 2).mean()))
+            cpu_spent += time.process_time() - cpu_at
+            if main_process and snapshots and cpu_spent >= snapshots[0] * 60:
+                save_checkpoint(out / f'snapshot_{snapshots.pop(0):g}cpumin.pt', model,
+                                {'step': step, 'train_cpu_seconds': cpu_spent, 'seed': args.seed,
+                                 'train_seconds': spent_before + time.monotonic() - t_start})
+            bar.update()
+            if step % args.log_every == 0 and main_process:
+                mse = float(np.mean(window))
+                window.clear()
+                history.append({'step': step, 'seconds': spent_before + time.monotonic() - t_start,
+                                'cpu_seconds': cpu_spent, 'loss': mse,
+                                'psnr': psnr(mse), 'lr': optimizer.param_groups[0]['lr']})
+                bar.set_postfix(loss=f'{mse:.4f}', psnr=f'{psnr(mse):.1f}dB')
+            if main_process and step % args.checkpoint_every == 0:
+                save()
+            if main_process and held and step % args.preview_every == 0:
+                cv2.imwrite(str(out / f'grid_{step:06d}.png'), preview(model, held[0], device))
+    except KeyboardInterrupt:
+        bar.close()
+        if main_process:   # the weights of the last finished step, and the optimiser: --resume goes on from here
             save()
-        if main_process and held and step % args.preview_every == 0:
-            cv2.imwrite(str(out / f'grid_{step:06d}.png'), preview(model, held[0], device))
+            print(f'train_autoencoder: stopped at step {step}; checkpoint and train state in {out} '
+                  f'(--resume --out {out} continues)', file=sys.stderr, flush=True)
+        raise
     bar.close()
     if main_process:
         save(final=True)

@@ -28,6 +28,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
+from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_model.checkpoint import (
     CheckpointError,
     default_checkpoint,
@@ -469,6 +470,7 @@ def _plot(history: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+@stops_cleanly('train_dynamics')
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -596,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
                    'val_bags': [p.name.removesuffix('.npz') for p in val_paths],
                    'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
                    'history': history, 'final': history[-1] if history else None, 'last_weights_val': last_val}
-        (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+        write_text_atomic(out / 'metrics.json', json.dumps(metrics, indent=2))
 
     history: list[dict] = []
     last_val: dict | None = None    # --ema: the last step's weights, validated once at the end
@@ -604,28 +606,36 @@ def main(argv: list[str] | None = None) -> int:
         history.append({'step': 0, 'train_loss': None, 'seconds': 0.0, 'val': validation()})
     t_train = time.monotonic()
     bar = tqdm(range(1, args.steps + 1), desc=f'train {args.variant}', disable=args.quiet)
-    running, step = None, 0
-    for step in bar:
-        idx = _draw_batch(args.batch, inter, calm, args.push_share,
-                          ((chains, args.chain_share), (long_pushes, args.long_push_share)))
-        loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift, rollout_quasi_static)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        if args.ema:
-            update_average(averaged, net, args.ema)
-        running = float(loss.detach()) if running is None else 0.98 * running + 0.02 * float(loss.detach())
-        bar.set_postfix(loss=f'{running:.4f}', center=f'{parts["center_mse_cm2"]:.3f}')
-        last = step == args.steps or (args.minutes and time.monotonic() - t_train > args.minutes * 60)
-        if step % 200 == 0 or last:
-            history.append({'step': step, 'train_loss': running, 'seconds': time.monotonic() - t_train,
-                            'val': validation()})
-            if last and args.ema:
-                last_val = validation(net)
-            write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
-        if last:
-            break
+    running, step, done = None, 0, 0
+    try:
+        for step in bar:
+            idx = _draw_batch(args.batch, inter, calm, args.push_share,
+                              ((chains, args.chain_share), (long_pushes, args.long_push_share)))
+            loss, parts = rollout_loss(net, train, idx, args.rollout_steps, follow_drift, rollout_quasi_static)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            if args.ema:
+                update_average(averaged, net, args.ema)
+            done = step
+            running = float(loss.detach()) if running is None else 0.98 * running + 0.02 * float(loss.detach())
+            bar.set_postfix(loss=f'{running:.4f}', center=f'{parts["center_mse_cm2"]:.3f}')
+            last = step == args.steps or (args.minutes and time.monotonic() - t_train > args.minutes * 60)
+            if step % 200 == 0 or last:
+                history.append({'step': step, 'train_loss': running, 'seconds': time.monotonic() - t_train,
+                                'val': validation()})
+                if last and args.ema:
+                    last_val = validation(net)
+                write(step)   # a checkpoint at every validation: an interrupted run keeps its progress
+            if last:
+                break
+    except KeyboardInterrupt:
+        bar.close()
+        write(done)   # the weights after the last finished step (validated last at the step history ends with)
+        print(f'train_dynamics: stopped at step {done}; {out / "dynamics.pt"} holds its weights '
+              f'(--init it to go on)', file=sys.stderr, flush=True)
+        raise
     if step == 0:    # no training step ran (--steps 0): the loop wrote nothing
         write(step)
     if history:

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from nerfdyn_common.dataset import load_episode
-from nerfdyn_model.data import SceneFrame, resize_frame, scene_frames, training_sample
+from nerfdyn_model.data import SceneFrame, find_bags, resize_frame, scene_frames, training_sample
 from nerfdyn_perception.masks import Masker, load_object_table
 
 
@@ -126,3 +127,10 @@ def test_resized_labels_agree_with_projected_centers(bag, tiny_cfg):
             total += 1
             hits += 0 <= col < 64 and 0 <= row < 64 and frame.labels[v, row, col] == label
     assert total >= 8 and hits >= 0.75 * total, f'{hits}/{total}'
+
+
+def test_find_bags_skips_the_episodes_datagen_did_not_finish(bag_root, tmp_path):
+    root = tmp_path / 'set'
+    shutil.copytree(bag_root / 'episode_00000', root / 'episode_00000')
+    shutil.copytree(bag_root / 'episode_00000', root / '.partial' / 'episode_00001')   # a killed run's leftover
+    assert find_bags([str(root)]) == [root / 'episode_00000']

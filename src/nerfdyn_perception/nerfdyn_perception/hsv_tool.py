@@ -20,6 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_perception.image_codec import ColorImage, ImageRejected, decode_color
 from nerfdyn_perception.masks import (
     HUE_MAX,
@@ -223,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@stops_cleanly('hsv_tool')
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

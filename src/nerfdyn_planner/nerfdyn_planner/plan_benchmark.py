@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_planner import budget as B
 from nerfdyn_planner.tasks import BOX_ORDERS
 
@@ -369,6 +370,7 @@ def _argv_of(a: dict) -> list[str]:
     return out
 
 
+@stops_cleanly('plan_benchmark')
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.merge:
@@ -413,8 +415,17 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(jobs, desc='plan_benchmark', unit='task', disable=args.quiet)
     t0 = time.monotonic()
     command = ' '.join(['plan_benchmark', *(argv if argv is not None else sys.argv[1:])])
+    summary = summarize(rows)
     for config, n, seed in bar:
-        row = run_task(models[CONFIGS[config][0]], config, n, seed, args)
+        try:
+            row = run_task(models[CONFIGS[config][0]], config, n, seed, args)
+        except KeyboardInterrupt:   # the finished tasks are on disk already (written after each)
+            bar.close()
+            print(f'plan_benchmark: stopped in task {config} n={n} seed={seed}; the {len(rows)} finished task(s) '
+                  f'are in {out / "plan_benchmark.json"}', file=sys.stderr, flush=True)
+            if rows:
+                print(markdown(summary, vars(args), [command]))
+            raise
         rows.append(row)
         bar.set_postfix(config=config, n=n, ok=sum(r['success'] for r in rows if r['config'] == config and
                                                   r['objects'] == n))
@@ -427,8 +438,9 @@ def main(argv: list[str] | None = None) -> int:
                   'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads()},
                   'dynamics': {v: asdict(replace(m.dyn.cfg)) for v, m in models.items()},
                   'weights_sha256': weights, 'summary': summary, 'tasks': rows}
-        (out / 'plan_benchmark.json').write_text(json.dumps(result, indent=2))   # after every task: partial results
-        (out / 'plan_benchmark.md').write_text(markdown(summary, vars(args), [command]))
+        # after every task: partial results
+        write_text_atomic(out / 'plan_benchmark.json', json.dumps(result, indent=2))
+        write_text_atomic(out / 'plan_benchmark.md', markdown(summary, vars(args), [command]))
     print(markdown(summary, vars(args), [command]))
     return 0
 

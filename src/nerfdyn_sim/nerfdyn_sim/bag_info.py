@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_common.dataset import load_episode
 
 
@@ -24,6 +25,7 @@ def summarize(bag: str) -> dict:
     }
 
 
+@stops_cleanly('bag_info')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog='bag_info', description='Summarize nerfdyn cell bags (rosbag2 MCAP).')
     p.add_argument('bags', nargs='+', help='bag directories')

@@ -10,9 +10,12 @@ bags it writes carry the same topics as a live recording of ``sim_node``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
+import shutil
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -21,8 +24,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from nerfdyn_common.bag import BagWriter
+from nerfdyn_common.bag import PARTIAL_DIR, BagWriter
 from nerfdyn_common.calibration import calibration_dict
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_common.commands import CommandLimits, validate_command
 from nerfdyn_common.messages import cell_topics
 from nerfdyn_sim.cameras import RigConfig
@@ -99,11 +103,17 @@ def _write_frame(bag: BagWriter, cell: PushingCell, stamp_ns: int) -> None:
 
 
 def run_episode(cell: PushingCell, cfg: DatagenConfig, index: int) -> EpisodeResult:
-    """Sample a scene, push it around and write the episode's bag. Deterministic in (seed, index)."""
+    """Sample a scene, push it around and write the episode's bag. Deterministic in (seed, index).
+
+    The bag is written in ``out/.partial/`` and moved to ``out/`` when complete: a stopped run leaves no
+    episode that looks whole and is not."""
     seed = episode_seed(cfg.seed, index)
     rng = np.random.default_rng(seed)
     scene = cell.reset(seed, cfg.num_objects)
-    path = Path(cfg.out) / f'episode_{index:05d}'
+    path = episode_path(cfg.out, index, partial=True)
+    if path.exists():   # left by a run that was killed: start the episode again
+        shutil.rmtree(path)
+    path.parent.mkdir(exist_ok=True)
     sidecar = {
         'source': 'datagen',
         'episode': index,
@@ -137,7 +147,13 @@ def run_episode(cell: PushingCell, cfg: DatagenConfig, index: int) -> EpisodeRes
             if cell.objects_outside_workspace():
                 ended_by = 'object_left_workspace'
                 break
-    return EpisodeResult(index, str(path), frames, ended_by)
+    done = path.rename(episode_path(cfg.out, index))
+    return EpisodeResult(index, str(done), frames, ended_by)
+
+
+def episode_path(out: str | os.PathLike, index: int, partial: bool = False) -> Path:
+    """``out/episode_XXXXX`` (``out/.partial/episode_XXXXX`` while it is written)."""
+    return Path(out) / (PARTIAL_DIR if partial else '') / f'episode_{index:05d}'
 
 
 _WORKER_CELL: PushingCell | None = None
@@ -146,6 +162,9 @@ _WORKER_CFG: DatagenConfig | None = None
 
 def _worker_init(cfg: DatagenConfig) -> None:
     global _WORKER_CELL, _WORKER_CFG  # one cell per worker process, reused across its episodes
+    # Ctrl-C reaches the whole process group: the parent stops the pool (SIGTERM, the default action here)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _WORKER_CFG = cfg
     _WORKER_CELL = make_cell(cfg)
 
@@ -158,31 +177,50 @@ def make_cell(cfg: DatagenConfig) -> PushingCell:
     return PushingCell(CellConfig(show_panda=cfg.show_panda), RigConfig(width=cfg.width, height=cfg.height))
 
 
-def generate(cfg: DatagenConfig, progress: bool = True) -> dict:
-    """Generate ``cfg.episodes`` episodes into ``cfg.out``; returns (and writes) a summary."""
+def generate(cfg: DatagenConfig, progress: bool = True, resume: bool = False) -> dict:
+    """Generate ``cfg.episodes`` episodes into ``cfg.out``; returns (and writes) a summary of those generated.
+
+    ``resume``: the episodes already complete in ``cfg.out`` are kept and only the missing ones generated (the
+    same bags as one uninterrupted run: an episode depends only on the seed and its index). A stop (Ctrl-C)
+    keeps the finished episodes and removes the unfinished ones.
+    """
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     indices = range(cfg.first_episode, cfg.first_episode + cfg.episodes)
-    existing = [i for i in indices if (out / f'episode_{i:05d}').exists()]
-    if existing:
-        raise FileExistsError(f'{out} already holds episode_{existing[0]:05d}; choose another --out '
-                              f'or --first-episode')
+    existing = [i for i in indices if episode_path(out, i).exists()]
+    if existing and not resume:
+        raise FileExistsError(f'{out} already holds episode_{existing[0]:05d}; choose another --out or '
+                              f'--first-episode, or --resume to generate only the missing episodes')
+    todo = [i for i in indices if i not in set(existing)]
     t0 = time.perf_counter()
-    bar = tqdm(total=cfg.episodes, unit='ep', disable=not progress, desc=f'datagen {cfg.num_objects} obj')
+    bar = tqdm(total=len(todo), unit='ep', disable=not progress, desc=f'datagen {cfg.num_objects} obj')
     results: list[EpisodeResult] = []
-    if cfg.workers <= 1:
-        cell = make_cell(cfg)
-        try:
-            for i in indices:
-                results.append(run_episode(cell, cfg, i))
-                bar.update()
-        finally:
-            cell.close()
-    else:
-        with mp.get_context('fork').Pool(cfg.workers, _worker_init, (cfg,)) as pool:
-            for r in pool.imap_unordered(_worker_run, indices, chunksize=4):
-                results.append(r)
-                bar.update()
+    try:
+        if cfg.workers <= 1 or len(todo) <= 1:
+            cell = make_cell(cfg)
+            try:
+                for i in todo:
+                    results.append(run_episode(cell, cfg, i))
+                    bar.update()
+            finally:
+                cell.close()
+        else:
+            with mp.get_context('fork').Pool(min(cfg.workers, len(todo)), _worker_init, (cfg,)) as pool:
+                for r in pool.imap_unordered(_worker_run, todo, chunksize=4):
+                    results.append(r)
+                    bar.update()
+    except KeyboardInterrupt:
+        bar.close()
+        unfinished = [p for i in todo if (p := episode_path(out, i, partial=True)).exists()]
+        for p in unfinished:
+            shutil.rmtree(p, ignore_errors=True)
+        complete = sum(episode_path(out, i).exists() for i in indices)
+        print(f'datagen: stopped; {complete} of {cfg.episodes} episodes complete in {out}, {len(unfinished)} '
+              f'unfinished removed (the same command with --resume generates the rest)', file=sys.stderr, flush=True)
+        raise
+    finally:
+        with contextlib.suppress(OSError):   # empty now, unless another run writes into the same set
+            (out / PARTIAL_DIR).rmdir()
     bar.close()
     seconds = time.perf_counter() - t0
     results.sort(key=lambda r: r.index)
@@ -190,6 +228,7 @@ def generate(cfg: DatagenConfig, progress: bool = True) -> dict:
     summary = {
         'config': asdict(cfg),
         'episodes': len(results),
+        'kept_from_before': len(existing),
         'frames': int(sum(frames)),
         'mean_frames_per_episode': float(np.mean(frames)) if frames else 0.0,
         'ended_by': {k: sum(r.ended_by == k for r in results) for k in ('object_left_workspace', 'max_steps', 'stuck')},
@@ -197,7 +236,7 @@ def generate(cfg: DatagenConfig, progress: bool = True) -> dict:
         'episodes_per_minute': 60.0 * len(results) / seconds if seconds > 0 else 0.0,
         'machine': {'cpu_count': os.cpu_count()},
     }
-    name = f'datagen_{cfg.first_episode:05d}.json'
+    name = f'datagen_{todo[0] if todo else cfg.first_episode:05d}.json'
     (out / name).write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -218,10 +257,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--direction-noise', type=float, default=0.3, help='std of the push-direction noise')
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1,
                    help='parallel worker processes (default: all cores)')
+    p.add_argument('--resume', action='store_true',
+                   help='keep the episodes already complete in --out and generate only the missing ones '
+                        '(after a stopped run: the same bags as one run)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
 
 
+@stops_cleanly('datagen')
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     for name, value, lo in (('--episodes', args.episodes, 1), ('--width', args.width, 8),
@@ -235,13 +278,14 @@ def main(argv: list[str] | None = None) -> int:
                         show_panda=args.show_panda, max_steps=args.max_steps,
                         direction_noise=args.direction_noise, workers=min(args.workers, args.episodes))
     try:
-        s = generate(cfg, progress=not args.quiet)
+        s = generate(cfg, progress=not args.quiet, resume=args.resume)
     except (ValueError, FileExistsError, RuntimeError) as exc:
         print(f'datagen: {exc}', file=sys.stderr)
         return 1
     print(f'datagen: {s["episodes"]} episodes, {s["frames"]} frames '
           f'({s["mean_frames_per_episode"]:.1f}/episode) in {s["seconds"]:.1f} s = '
-          f'{s["episodes_per_minute"]:.0f} episodes/min -> {cfg.out}')
+          f'{s["episodes_per_minute"]:.0f} episodes/min -> {cfg.out}'
+          + (f' ({s["kept_from_before"]} complete from before kept)' if s['kept_from_before'] else ''))
     return 0
 
 

@@ -22,8 +22,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from nerfdyn_common.bag import BagWriter
 from nerfdyn_common.calibration import default_calibration_path
+from nerfdyn_common.clean_stop import ignore_stop_signals
 from nerfdyn_common.messages import MARKER_ARRAY, MARKERS_TOPIC, RELIABLE, TopicSpec, cell_topics
-from nerfdyn_common.node_runner import ignore_stop_signals
 from nerfdyn_common.topics import qos_profile, rclpy_message_class
 
 

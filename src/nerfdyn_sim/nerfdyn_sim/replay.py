@@ -30,8 +30,9 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from nerfdyn_common import messages as m
+from nerfdyn_common.clean_stop import StopSignals
 from nerfdyn_common.dataset import iter_messages, list_topics
-from nerfdyn_common.node_runner import StopSignals, guarded_publisher, shut_down
+from nerfdyn_common.node_runner import guarded_publisher, shut_down
 from nerfdyn_common.topics import qos_profile, rclpy_message_class
 
 

@@ -1,0 +1,107 @@
+"""Stopping on SIGINT / SIGTERM without a traceback or a half-written file.
+
+``StopSignals`` and ``ignore_stop_signals`` serve the nodes (``node_runner``) and the batch commands (datagen,
+train_autoencoder, train_dynamics, evaluate, plan_benchmark) alike; this module needs no rclpy.
+
+``stops_cleanly(prog)`` wraps a command's ``main(argv) -> int``: the first SIGINT or SIGTERM (Ctrl-C sends SIGINT to
+the terminal's whole process group) raises ``KeyboardInterrupt`` once, every later one is ignored, so the command's
+own clean-up (write the checkpoint, the partial report) runs to its end however often the user presses Ctrl-C. The
+wrapper then prints one line ``<prog>: stopped (SIGINT)`` and returns 0, as a node does. A command that keeps what
+it has done catches the ``KeyboardInterrupt`` where it can, saves, says what it kept and where, and raises it again.
+
+After a stop both signals stay ignored: the process is ending, and Python's teardown would otherwise restore the
+default action and a late Ctrl-C would kill it with -2 (see ``node_runner``). A run that ends without a stop gets
+the previous handlers back.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def ignore_stop_signals() -> None:
+    """SIGINT and SIGTERM ignored from now on, through the interpreter's teardown (main thread only).
+
+    For a process that has finished its clean-up: Python resets the handlers it installed to the default
+    action while it tears down (threads, modules, DDS), where a late second Ctrl-C would kill it with -2.
+    """
+    for s in STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+
+
+class StopSignals:
+    """SIGINT and SIGTERM while active: the first raises ``KeyboardInterrupt``, every later one is ignored.
+
+    A context manager for the main thread (elsewhere Python cannot set handlers and it does nothing); on exit
+    the previous handlers come back, or with ``restore=False`` both signals stay ignored (SIG_IGN, which the
+    interpreter's teardown keeps). Set ``stopping`` to ignore signals from then on without the
+    ``KeyboardInterrupt`` (the clean-up has begun). ``received`` lists the signals seen, in order.
+    """
+
+    def __init__(self, restore: bool = True) -> None:
+        self.restore = restore
+        self.stopping = False
+        self.received: list[int] = []
+        self._previous: dict[int, Any] = {}
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        self.received.append(signum)
+        if not self.stopping:
+            self.stopping = True
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self) for s in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        if self._previous and not self.restore:
+            ignore_stop_signals()
+        elif self.restore:
+            for s, handler in self._previous.items():
+                signal.signal(s, handler)
+        self._previous = {}
+
+
+Main = Callable[[list[str] | None], int]
+
+
+def stops_cleanly(prog: str) -> Callable[[Main], Main]:
+    """Decorator for a batch command's ``main``: a stop signal ends it with exit code 0 and no traceback."""
+    def wrap(main: Main) -> Main:
+        @functools.wraps(main)
+        def run(argv: list[str] | None = None) -> int:
+            stop = StopSignals()
+            try:
+                with stop:
+                    return main(argv)
+            except KeyboardInterrupt:
+                name = signal.Signals(stop.received[0]).name if stop.received else 'KeyboardInterrupt'
+                print(f'{prog}: stopped ({name})', file=sys.stderr, flush=True)
+                return 0
+            finally:
+                if stop.received and threading.current_thread() is threading.main_thread():
+                    ignore_stop_signals()
+        return run
+    return wrap
+
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and a rename: a reader, or a run stopped halfway,
+    never leaves a half-written file (the old one stays until the new one is complete)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
