@@ -26,6 +26,7 @@ import torch
 from latent_refinement import masked_psnr
 from tqdm import tqdm
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, state_loss
 from nerfdyn_model.config import named_config
 from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, training_sample
@@ -58,6 +59,7 @@ def pick_frames(data: list[str], count: int, cfg, seed: int) -> list[SceneFrame]
     return frames
 
 
+@stops_cleanly('auto_decoder')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--data', nargs='+', required=True, help='training bags (datagen output)')

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint, load_checkpoint, load_dynamics
 from nerfdyn_model.data import find_bags, scene_frames
 from nerfdyn_model.world_model import WorldModel
@@ -62,6 +63,7 @@ def time_batch(wm: WorldModel, frame, batch: int, repeats: int) -> dict:
     return {'batch': batch, 'ms_per_expansion_median': per, 'expansions_per_second': 1e3 / per}
 
 
+@stops_cleanly('dynamics_step_speed')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--data', default='data/test4', help='4-object test bags (first bag, first frame)')

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='episode_trace', description=__doc__.split('\n\n')[0])
@@ -36,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@stops_cleanly('episode_trace')
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
 from nerfdyn_model.checkpoint import load_checkpoint
 from nerfdyn_model.data import SceneFrame, find_bags, scene_frames, target_and_mask
@@ -63,6 +64,7 @@ def refine(model: CompositionalAutoencoder, frame: SceneFrame, steps: list[int],
     return out
 
 
+@stops_cleanly('latent_refinement')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--checkpoints', nargs='+', required=True, help='autoencoder checkpoints to compare')

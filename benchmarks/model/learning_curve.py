@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
+
 RESULTS = Path(__file__).resolve().parent / 'results' / 'learning_curve'
 BASE = {'phi_input': 'object_centered'}
 LEVERS: dict[str, dict] = {
@@ -165,6 +167,7 @@ def plot(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
+@stops_cleanly('learning_curve')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     sub = p.add_subparsers(dest='command', required=True)

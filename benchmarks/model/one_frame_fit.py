@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.checkpoint import default_checkpoint, load_checkpoint
 from nerfdyn_model.data import find_bags, load_scene_frames, training_sample
 from nerfdyn_model.evaluate import evaluate_frame
@@ -30,6 +31,7 @@ from nerfdyn_perception.masks import load_object_table
 RESULTS = Path(__file__).resolve().parent / 'results' / 'autoencoder_gap'
 
 
+@stops_cleanly('one_frame_fit')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--bag', required=True, help='a datagen bag; its first frame is fitted')

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
 from nerfdyn_model.config import CONFIGS, AutoencoderConfig, named_config
 from nerfdyn_model.data import SceneFrame, find_bags, load_scene_frames, training_sample
@@ -151,6 +152,7 @@ def run_variant(cfg: AutoencoderConfig, dense: bool, frames: list[SceneFrame], s
     }
 
 
+@stops_cleanly('train_speed')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,

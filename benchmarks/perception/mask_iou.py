@@ -32,6 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_common.commands import validate_command
 from nerfdyn_perception.masks import MaskConfig, Masker, load_object_table
 from nerfdyn_sim.cameras import RigConfig
@@ -182,6 +183,7 @@ def summarize(rows: list[dict], kernels: tuple[int, ...]) -> dict:
     return out
 
 
+@stops_cleanly('mask_iou')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--sizes', default='640x480,64x64', help='comma-separated WxH (default 640x480,64x64)')

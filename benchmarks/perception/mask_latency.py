@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly
+
 RESULTS = Path(__file__).resolve().parent / 'results'
 DDS_PROFILE = (Path(__file__).resolve().parents[2] / 'src' / 'nerfdyn_perception' / 'config'
                / 'fastdds_large_images.xml')
@@ -306,6 +308,7 @@ def run_benchmark(a: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly('mask_latency')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--role', choices=('benchmark', 'publisher'), default='benchmark', help=argparse.SUPPRESS)

@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_perception.image_codec import encode_rgb
 from nerfdyn_perception.masks import MaskConfig, Masker, labels_reference, load_object_table
 from nerfdyn_sim.cameras import RigConfig
@@ -56,6 +57,7 @@ def time_ms(fn, repeats: int, warmup: int = 5) -> dict:
             'repeats': repeats}
 
 
+@stops_cleanly('mask_speed')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--repeats', type=int, default=300)

@@ -32,6 +32,8 @@ from types import SimpleNamespace
 import torch
 import torch.nn.functional as F
 
+from nerfdyn_common.clean_stop import stops_cleanly
+
 OUT = Path(__file__).resolve().parent / 'results' / 'closed_loop_profile.json'
 
 # operator name (as cProfile lists torch's builtins) -> category
@@ -113,6 +115,7 @@ def layer_rates(ae, batch: int, repeats: int) -> dict:
     return out
 
 
+@stops_cleanly('closed_loop_profile')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--objects', type=int, default=4, help='boxes per task (default 4)')

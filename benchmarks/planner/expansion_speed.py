@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_model.autoencoder import CompositionalAutoencoder
 from nerfdyn_model.checkpoint import default_checkpoint, default_dynamics_checkpoint, load_checkpoint, load_dynamics
 from nerfdyn_model.config import named_config
@@ -69,6 +70,7 @@ def measure(wm: WorldModel, scenes, names, samples: int, batch: int, replan: boo
             'tree_sizes': trees, 'com_paths': paths}
 
 
+@stops_cleanly('expansion_speed')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--samples', type=int, default=400, help='tree size per run')

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_planner.mpc import NO_ACTION_FOUND as EMPTY_PLAN
 from nerfdyn_planner.tasks import GoalRegion
 
@@ -92,6 +93,7 @@ def markdown(readings: list[dict], source: str, margin: float) -> str:
     return '\n'.join(lines) + '\n'
 
 
+@stops_cleanly('failure_causes')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('runs', nargs='+', help='plan_benchmark.json files (with traces of the failed tasks)')

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from plan_observer import around_each_plan
 
+from nerfdyn_common.clean_stop import stops_cleanly
 from nerfdyn_planner import plan_benchmark
 from nerfdyn_planner.rrt import LatentRRT
 
@@ -41,6 +42,7 @@ def probe(rrt: LatentRRT, root, batch: int = 16) -> None:
               f'moved {np.round(np.linalg.norm(c - com, axis=1), 4).tolist()}', file=sys.stderr)
 
 
+@stops_cleanly('stuck_trees')
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ours, theirs = (argv[:argv.index('--')], argv[argv.index('--') + 1:]) if '--' in argv else (argv, [])

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nerfdyn_common.clean_stop import stops_cleanly
+
 OUT = Path(__file__).resolve().parent / 'results' / 'template_distance.json'
 STEP = 0.019
 PUSHES = 6
@@ -78,6 +80,7 @@ def measure(model, masker, seed: int) -> dict:
             'true_contact_distance_m': float(np.median(true_gap))}
 
 
+@stops_cleanly('template_distance')
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--tasks', type=int, default=20, help='1-box tasks (seeds first-seed..)')

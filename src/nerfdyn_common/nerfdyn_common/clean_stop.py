@@ -9,7 +9,9 @@ own clean-up (write the checkpoint, the partial report) runs to its end however 
 wrapper then prints one line ``<prog>: stopped (SIGINT)`` and returns 0, as a node does. A command that keeps what
 it has done catches the ``KeyboardInterrupt`` where it can, saves, says what it kept and where, and raises it again.
 
-After a stop both signals stay ignored: the process is ending, and Python's teardown would otherwise restore the
+A command run from another one (a benchmark calling ``train_autoencoder``'s ``main``) passes the stop on to it after
+its own clean-up, so the outer one stops too instead of carrying on. After a stop both signals stay ignored: the
+process is ending, and Python's teardown would otherwise restore the
 default action and a late Ctrl-C would kill it with -2 (see ``node_runner``). A run that ends without a stop gets
 the previous handlers back.
 """
@@ -81,16 +83,25 @@ def stops_cleanly(prog: str) -> Callable[[Main], Main]:
     def wrap(main: Main) -> Main:
         @functools.wraps(main)
         def run(argv: list[str] | None = None) -> int:
+            main_thread = threading.current_thread() is threading.main_thread()
+            # called from another such command (a benchmark running train_autoencoder's main): that one ends the
+            # process, so the stop goes on to it, with its signals already counted
+            outer = signal.getsignal(signal.SIGINT) if main_thread else None
+            outer = outer if isinstance(outer, StopSignals) else None
             stop = StopSignals()
             try:
                 with stop:
                     return main(argv)
             except KeyboardInterrupt:
+                if outer is not None:
+                    outer.stopping = True
+                    outer.received += stop.received
+                    raise
                 name = signal.Signals(stop.received[0]).name if stop.received else 'KeyboardInterrupt'
                 print(f'{prog}: stopped ({name})', file=sys.stderr, flush=True)
                 return 0
             finally:
-                if stop.received and threading.current_thread() is threading.main_thread():
+                if stop.received and outer is None and main_thread:
                     ignore_stop_signals()
         return run
     return wrap

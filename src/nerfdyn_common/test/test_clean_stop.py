@@ -56,3 +56,29 @@ def test_write_text_atomic_replaces_the_file_and_leaves_no_temporary(tmp_path):
     assert write_text_atomic(path, 'new') == path
     assert path.read_text() == 'new'
     assert sorted(p.name for p in tmp_path.iterdir()) == ['report.json']
+
+
+def test_a_command_run_by_another_passes_the_stop_on(keep_handlers, capsys):
+    """A benchmark calling a training command's main: both stop (the outer one must not carry on, deaf to
+    Ctrl-C), the inner one after its clean-up, and the outer one says it stopped."""
+    steps = []
+
+    @stops_cleanly('inner')
+    def inner(argv=None) -> int:
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            steps.append('inner saved')
+            raise
+        return 1
+
+    @stops_cleanly('outer')
+    def outer(argv=None) -> int:
+        inner([])
+        steps.append('outer carried on')
+        return 1
+
+    assert outer([]) == 0
+    assert steps == ['inner saved']
+    assert capsys.readouterr().err == 'outer: stopped (SIGINT)\n'
+    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
