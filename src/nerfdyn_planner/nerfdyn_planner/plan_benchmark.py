@@ -421,8 +421,9 @@ def main(argv: list[str] | None = None) -> int:
             row = run_task(models[CONFIGS[config][0]], config, n, seed, args)
         except KeyboardInterrupt:   # the finished tasks are on disk already (written after each)
             bar.close()
-            print(f'plan_benchmark: stopped in task {config} n={n} seed={seed}; the {len(rows)} finished task(s) '
-                  f'are in {out / "plan_benchmark.json"}', file=sys.stderr, flush=True)
+            kept = f'the {len(rows)} finished task(s) are in {out / "plan_benchmark.json"}' if rows else \
+                'no task had finished'
+            print(f'plan_benchmark: stopped in task {config} n={n} seed={seed}; {kept}', file=sys.stderr, flush=True)
             if rows:
                 print(markdown(summary, vars(args), [command]))
             raise
