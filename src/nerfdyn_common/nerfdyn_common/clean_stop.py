@@ -1,7 +1,8 @@
 """Stopping on SIGINT / SIGTERM without a traceback or a half-written file.
 
 ``StopSignals`` and ``ignore_stop_signals`` serve the nodes (``node_runner``) and the batch commands (datagen,
-train_autoencoder, train_dynamics, evaluate, plan_benchmark) alike; this module needs no rclpy.
+train_autoencoder, train_dynamics, evaluate, plan_benchmark, bag_info, hsv_tool, the benchmark scripts) alike;
+this module needs no rclpy.
 
 ``stops_cleanly(prog)`` wraps a command's ``main(argv) -> int``: the first SIGINT or SIGTERM (Ctrl-C sends SIGINT to
 the terminal's whole process group) raises ``KeyboardInterrupt`` once, every later one is ignored, so the command's
@@ -11,9 +12,8 @@ it has done catches the ``KeyboardInterrupt`` where it can, saves, says what it 
 
 A command run from another one (a benchmark calling ``train_autoencoder``'s ``main``) passes the stop on to it after
 its own clean-up, so the outer one stops too instead of carrying on. After a stop both signals stay ignored: the
-process is ending, and Python's teardown would otherwise restore the
-default action and a late Ctrl-C would kill it with -2 (see ``node_runner``). A run that ends without a stop gets
-the previous handlers back.
+process is ending, and Python's teardown would otherwise restore the default action and a late Ctrl-C would kill
+it with -2 (see ``node_runner``). A run that ends without a stop gets the previous handlers back.
 """
 
 from __future__ import annotations
