@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from nerfdyn_common.bag import PARTIAL_DIR, BagWriter
 from nerfdyn_common.calibration import calibration_dict
-from nerfdyn_common.clean_stop import stops_cleanly
+from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_common.commands import CommandLimits, validate_command
 from nerfdyn_common.messages import cell_topics
 from nerfdyn_sim.cameras import RigConfig
@@ -191,7 +191,8 @@ def generate(cfg: DatagenConfig, progress: bool = True, resume: bool = False) ->
     if existing and not resume:
         raise FileExistsError(f'{out} already holds episode_{existing[0]:05d}; choose another --out or '
                               f'--first-episode, or --resume to generate only the missing episodes')
-    todo = [i for i in indices if i not in set(existing)]
+    kept = set(existing)
+    todo = [i for i in indices if i not in kept]
     t0 = time.perf_counter()
     bar = tqdm(total=len(todo), unit='ep', disable=not progress, desc=f'datagen {cfg.num_objects} obj')
     results: list[EpisodeResult] = []
@@ -237,7 +238,7 @@ def generate(cfg: DatagenConfig, progress: bool = True, resume: bool = False) ->
         'machine': {'cpu_count': os.cpu_count()},
     }
     name = f'datagen_{todo[0] if todo else cfg.first_episode:05d}.json'
-    (out / name).write_text(json.dumps(summary, indent=2))
+    write_text_atomic(out / name, json.dumps(summary, indent=2))
     return summary
 
 
