@@ -3,9 +3,10 @@
 (untrained weights — speed only), for 1 and 2 torch threads and batch sizes 1 and 16.
 
 ``--models NAME=AUTOENCODER,DYNAMICS ...`` measures other checkpoints instead, ``--objects 2 4`` several
-box counts, ``--plain`` also each volume model without its fast inference path (phase convolution,
-channels-last), on the same scenes and seeds: the trees must be the same, only faster; ``--bf16`` also
-each model with its GNN and occupancy decoding in bf16 (fast only where the CPU has AVX512-BF16 or AMX).
+box counts, ``--plain`` also each volume model without its fast inference paths (phase convolution,
+channels-last, the memo of predicted objects' grids), ``--no-memo`` also each model without that memo
+alone, on the same scenes and seeds: the trees must be the same, only faster; ``--bf16`` also each model
+with its GNN and occupancy decoding in bf16 (fast only where the CPU has AVX512-BF16 or AMX).
 
 One expansion = sample a target, pick the nearest node, predict the child with the world model
 (pusher T(q) from the warped feature volume, GNN with adjacency re-estimated at every message-passing
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--models', nargs='+', metavar='NAME=AE,DYNAMICS',
                    help='checkpoint pairs to measure (batch 16) instead of the default table')
     p.add_argument('--plain', action='store_true', help='with --models: also each volume model on its plain path')
+    p.add_argument('--no-memo', action='store_true',
+                   help="with --models: also each model without the memo of predicted objects' grids")
     p.add_argument('--bf16', action='store_true',
                    help='with --models: also each model with the GNN and occupancy decoding in bf16')
     p.add_argument('--out', default=str(OUT))
@@ -133,19 +136,21 @@ def compare_models(args) -> int:
         for threads in args.threads:
             torch.set_num_threads(threads)
             for name, (ae, net) in models.items():
-                paths = [('', True)] + ([('_plain', False)] if args.plain and hasattr(ae.nerf, 'fast_path')
-                                        else [])
-                for suffix, fast in paths:
-                    if hasattr(ae.nerf, 'fast_path'):
+                volume = hasattr(ae.nerf, 'fast_path')
+                paths = [('', True, True)] + ([('_plain', False, False)] if args.plain and volume else []) + \
+                    ([('_no_memo', True, False)] if args.no_memo else [])
+                for suffix, fast, memo in paths:
+                    if volume:
                         ae.nerf.fast_path = fast
                     key = f'{name}{suffix}_{n}objects_threads{threads}_batch16'
-                    results[key] = measure(WorldModel(ae, net), scenes, names, args.samples, 16)
+                    results[key] = measure(WorldModel(ae, net, node_memo=memo), scenes, names, args.samples, 16)
                     print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
-                if len(paths) == 2:
-                    fast, plain = (results[f'{name}{s}_{n}objects_threads{threads}_batch16'] for s in ('', '_plain'))
-                    same_trees[f'{name}_{n}objects_threads{threads}'] = fast['tree_sizes'] == plain['tree_sizes'] \
-                        and fast['com_paths'] == plain['com_paths']
-                if hasattr(ae.nerf, 'fast_path'):
+                default = results[f'{name}_{n}objects_threads{threads}_batch16']
+                for suffix, _, _ in paths[1:]:
+                    other = results[f'{name}{suffix}_{n}objects_threads{threads}_batch16']
+                    same_trees[f'{name}{suffix}_{n}objects_threads{threads}'] = \
+                        default['tree_sizes'] == other['tree_sizes'] and default['com_paths'] == other['com_paths']
+                if volume:
                     ae.nerf.fast_path = True
                 if args.bf16:
                     key = f'{name}_bf16_{n}objects_threads{threads}_batch16'
@@ -154,7 +159,7 @@ def compare_models(args) -> int:
     out = {'samples_per_run': args.samples, 'tasks': args.tasks, 'objects': args.objects,
            'models': {item.partition('=')[0]: item.partition('=')[2] for item in args.models},
            'machine': {'cpu_count': os.cpu_count(), 'native_bf16': native_bf16()}, 'results': results,
-           'same_trees_fast_vs_plain': same_trees,
+           'same_trees_as_the_default_path': same_trees,
            'command': ' '.join(['expansion_speed.py', *sys.argv[1:]])}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))

@@ -7,7 +7,10 @@ of it. T(q)[z_a] is computed by warping the pusher's Φ-input volume stored at e
 grid_sample + Φ instead of re-projecting the images) and memoised per pusher offset (quantised to
 ``offset_quantum``), so a tree that revisits an offset pays nothing; states placed with the same
 pusher template (``place_pusher``) share that memo. Objects whose latent did not change keep their
-occupancy and center; only nodes the GNN touched are decoded again.
+occupancy and center; only nodes the GNN touched are decoded again, and those through a second memo
+keyed by their exact latent, center and box: children of one parent share the states of every object
+the pusher does not reach (a cluster of boxes resting against each other moves the same in each), so
+about a third of a search's decodes are repeats.
 """
 
 from __future__ import annotations
@@ -84,7 +87,8 @@ class PusherModel:
             lattice; one entry with the object-centered Φ input); 'occupancy': (fine offset, lattice
             offset) → (D, H, W) grid, the oldest entries dropped beyond ``max_occupancy_memo`` (8 KB each
             on the cpu grid); 'density_volume': (1, 1, D', H', W') the volume decoder's density of that one
-            latent.
+            latent; ('nodes', κ, bf16): the bytes of an object's (latent, center, box) → its (D, H, W) grid,
+            for the objects of the states predicted from this observation, bounded the same way.
     """
 
     volume: Tensor
@@ -125,8 +129,16 @@ class SceneState:
         return self.com[self.pusher]
 
 
+def _bounded_update(memo: dict, fresh: dict, limit: int) -> None:
+    """Add ``fresh`` to ``memo`` and drop its oldest entries beyond ``limit``: a long session's memo stays bounded."""
+    memo.update(fresh)
+    for key in list(itertools.islice(memo, max(0, len(memo) - limit))):
+        del memo[key]
+
+
 class WorldModel:
-    """Autoencoder + GNN behind one API. ``cache=False`` recomputes everything (for tests).
+    """Autoencoder + GNN behind one API. ``cache=False`` recomputes everything (for tests); ``node_memo=False``
+    decodes every predicted object again, repeats too (the plain path the memo is checked against).
 
     ``refine_steps`` > 0: every encoding's object latents (the pusher's aside: its moves are Φ of its
     stored volume) get that many steps of test-time refinement against the observed views
@@ -136,7 +148,7 @@ class WorldModel:
     def __init__(self, autoencoder: CompositionalAutoencoder, dynamics: PropagationNetwork | None = None,
                  device: str = 'cpu', cache: bool = True, offset_quantum: float = 1e-3,
                  latent_quantum: float | None = None, kappa: float | None = None, bf16: bool = False,
-                 refine_steps: int = 0, refine_learning_rate: float = 1e-2):
+                 refine_steps: int = 0, refine_learning_rate: float = 1e-2, node_memo: bool = True):
         if refine_steps < 0 or not refine_learning_rate > 0:
             raise ValueError(f'refine_steps must be >= 0 and refine_learning_rate > 0, got {refine_steps}, '
                              f'{refine_learning_rate}')
@@ -146,6 +158,8 @@ class WorldModel:
         self.dyn = dynamics.to(device).eval() if dynamics is not None else None
         self.device = device
         self.cache = cache
+        self.node_memo = node_memo
+        self.decoded_objects = 0        # objects' occupancy decoded so far (what the memos save shows here)
         self.quantum = offset_quantum
         # the paper's absolute NeRF input puts position into the latent: no coarse lattice there
         self.latent_quantum = latent_quantum or (0.01 if autoencoder.cfg.nerf_input == 'object_relative'
@@ -242,6 +256,7 @@ class WorldModel:
         ``volumes``: the latents' decoded density volumes (n, 1, D', H', W'), with a volume decoder."""
         if latents.shape[0] == 0:
             return torch.zeros(0, *self.cfg.grid, dtype=torch.bool, device=self.device)
+        self.decoded_objects += latents.shape[0]
         if self._windowed:
             return self._windowed_occupancy(latents, centers, boxes, volumes)
         st = ObjectState(latents, centers, boxes, torch.zeros(len(latents), dtype=torch.long))
@@ -356,10 +371,25 @@ class WorldModel:
         occ = torch.stack([occ_memo[key] if key in occ_memo else fresh[key]
                            for key in zip(fine_keys, coarse_keys, strict=True)])
         if self.cache and fresh:
-            occ_memo.update(fresh)
-            for key in list(itertools.islice(occ_memo, max(0, len(occ_memo) - pm.max_occupancy_memo))):
-                del occ_memo[key]          # oldest first: a long session's memo stays bounded
+            _bounded_update(occ_memo, fresh, pm.max_occupancy_memo)
         return z, centers, boxes, occ
+
+    def _node_occupancy(self, pm: PusherModel | None, latents: Tensor, centers: Tensor, boxes: Tensor) -> Tensor:
+        """``decode_occupancy`` of predicted objects (latents (n, k), centers (n, 3), boxes (n, 2, 3)) through the
+        observation's memo of exact inputs (``PusherModel.memo['nodes']``): a repeat is not decoded again."""
+        if not (self.cache and self.node_memo) or pm is None:
+            return self.decode_occupancy(latents, centers, boxes)
+        memo = pm.memo.setdefault(('nodes', self.kappa, self.bf16), {})     # grids depend on κ and precision too
+        rows = torch.cat([latents.float(), centers.float(), boxes.flatten(1).float()], 1).cpu().numpy()
+        keys = [row.tobytes() for row in rows]
+        todo = list({key: i for i, key in enumerate(keys) if key not in memo}.values())
+        fresh = {}
+        if todo:
+            fresh = dict(zip((keys[i] for i in todo), self.decode_occupancy(latents[todo], centers[todo], boxes[todo]),
+                             strict=True))
+        out = torch.stack([fresh[key] if key in fresh else memo[key] for key in keys])
+        _bounded_update(memo, fresh, pm.max_occupancy_memo)
+        return out
 
     @torch.no_grad()
     def place_pusher(self, state: SceneState, xy, template: PusherModel | None = None) -> SceneState:
@@ -428,7 +458,7 @@ class WorldModel:
             if redo.any():
                 bi, ni = redo.nonzero(as_tuple=True)
                 boxes = b0[bi, ni] + (c[bi, ni] - c0[bi, ni]).unsqueeze(1)
-                occ[bi, ni] = self.decode_occupancy(z[bi, ni], c[bi, ni], boxes)
+                occ[bi, ni] = self._node_occupancy(states[0].pusher_model, z[bi, ni], c[bi, ni], boxes)
             return occ
 
         with self._autocast():
@@ -474,7 +504,7 @@ class WorldModel:
         net = PropagationNetwork(replace(self.dyn.cfg, **overrides))
         net.load_state_dict(self.dyn.state_dict())
         return WorldModel(self.ae, net, self.device, self.cache, self.quantum, self.latent_quantum, self.kappa,
-                          self.bf16, self.refine_steps, self.refine_learning_rate)
+                          self.bf16, self.refine_steps, self.refine_learning_rate, self.node_memo)
 
     def _autocast(self):
         """bf16 autocast for the GNN and the occupancy decoding when ``bf16`` (slower on AVX2-only CPUs)."""

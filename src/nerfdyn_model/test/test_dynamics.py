@@ -256,6 +256,29 @@ def test_pusher_occupancy_memo_stays_bounded_and_keeps_serving(world, frames):
     assert torch.equal(occ, again) and len(pm.memo['occupancy']) == 3
 
 
+@pytest.mark.parametrize('limit', [8192, 2])
+def test_node_memo_serves_repeated_objects_with_what_decoding_gives(world, frames, limit):
+    """Children of one parent share the objects the pusher does not reach, so a batch of them repeats those
+    objects' predicted states: the memo decodes each once, and the states are bit for bit those of decoding
+    every object again, also when the memo is bounded below what one batch needs."""
+    actions = torch.tensor([[0.02, 0.0], [0.0, -0.02], [0.02, 0.0], [-0.014, 0.014]])
+    runs, decodes = [], []
+    for memo in (True, False):
+        wm = world(True)
+        wm.node_memo = memo
+        s0 = wm.encode_frame(frames[0])
+        s0.pusher_model.max_occupancy_memo = limit
+        children = wm.step_batch([s0] * len(actions), actions)
+        runs.append(children + wm.step_batch(children, actions.flip(0)))
+        decodes.append(wm.decoded_objects)
+        if memo:
+            assert 0 < len(s0.pusher_model.memo[('nodes', wm.kappa, False)]) <= limit
+    assert decodes[0] < decodes[1]                                  # repeats were served, not decoded
+    for a, b in zip(*runs, strict=True):
+        assert torch.equal(a.latents, b.latents) and torch.equal(a.centers, b.centers)
+        assert torch.equal(a.occupancy, b.occupancy) and torch.equal(a.com, b.com)
+
+
 def test_warped_volume_equals_reprojected_transform(model, frames):
     """T(q) from the stored feature volume = T(q) from re-projecting the images, for voxel-sized shifts."""
     from nerfdyn_model.train_autoencoder import frame_tensors
