@@ -28,6 +28,7 @@ from nerfdyn_common.bag import PARTIAL_DIR, BagWriter
 from nerfdyn_common.calibration import calibration_dict
 from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_common.commands import CommandLimits, validate_command
+from nerfdyn_common.dataset import read_sidecar
 from nerfdyn_common.messages import cell_topics
 from nerfdyn_sim.cameras import RigConfig
 from nerfdyn_sim.cell import CellConfig, PushingCell
@@ -177,11 +178,31 @@ def make_cell(cfg: DatagenConfig) -> PushingCell:
     return PushingCell(CellConfig(show_panda=cfg.show_panda), RigConfig(width=cfg.width, height=cfg.height))
 
 
+# the settings an episode's bag depends on besides its index (not where it goes, how many, or how fast)
+EPISODE_SETTINGS = ('seed', 'num_objects', 'width', 'height', 'show_panda', 'max_steps', 'direction_noise',
+                    'frame_period_s')
+
+
+def _check_kept_episode(path: Path, cfg: DatagenConfig) -> None:
+    """``ValueError`` unless the complete episode at ``path`` was generated with ``cfg``'s settings (its
+    sidecar records them): a resumed set must be what one run would have made."""
+    recorded = read_sidecar(path).get('datagen')
+    if not isinstance(recorded, dict):
+        raise ValueError(f'{path} records no datagen settings (not made by datagen?); --resume keeps only '
+                         'episodes made by datagen with the same settings')
+    wanted = asdict(cfg)
+    differ = [f'{k} {recorded.get(k)!r} (now {wanted[k]!r})' for k in EPISODE_SETTINGS if recorded.get(k) != wanted[k]]
+    if differ:
+        raise ValueError(f'{path} was generated with other settings: {", ".join(differ)}; resume with those '
+                         'settings or choose another --out')
+
+
 def generate(cfg: DatagenConfig, progress: bool = True, resume: bool = False) -> dict:
     """Generate ``cfg.episodes`` episodes into ``cfg.out``; returns (and writes) a summary of those generated.
 
     ``resume``: the episodes already complete in ``cfg.out`` are kept and only the missing ones generated (the
-    same bags as one uninterrupted run: an episode depends only on the seed and its index). A stop (Ctrl-C)
+    same bags as one uninterrupted run: an episode depends only on the seed and its index); a kept episode made
+    with other settings (``EPISODE_SETTINGS``, from its sidecar) is a ``ValueError``. A stop (Ctrl-C)
     keeps the finished episodes and removes the unfinished ones.
     """
     out = Path(cfg.out)
@@ -191,6 +212,8 @@ def generate(cfg: DatagenConfig, progress: bool = True, resume: bool = False) ->
     if existing and not resume:
         raise FileExistsError(f'{out} already holds episode_{existing[0]:05d}; choose another --out or '
                               f'--first-episode, or --resume to generate only the missing episodes')
+    for i in existing:
+        _check_kept_episode(episode_path(out, i), cfg)
     kept = set(existing)
     todo = [i for i in indices if i not in kept]
     t0 = time.perf_counter()
