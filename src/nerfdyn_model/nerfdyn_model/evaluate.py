@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from nerfdyn_common.clean_stop import stops_cleanly
+from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
 from nerfdyn_model.autoencoder import CompositionalAutoencoder, psnr
 from nerfdyn_model.checkpoint import (
     CheckpointError,
@@ -186,31 +186,15 @@ def main(argv: list[str] | None = None) -> int:
                 if overrides else WorldModel(model, nets[base], device=args.device)
     curves: dict[int, dict[str, dict[str, list]]] = defaultdict(lambda: defaultdict(lambda: {'com': [], 'mse': []}))
     strips: dict[int, tuple] = {}
-    for bag in tqdm(bags, desc='evaluate', unit='bag', disable=args.quiet):
-        frames = scene_frames(bag, model.cfg, masker)
-        if not frames:
-            continue
-        for name, wm in rollout_models.items():
-            ro = rollout_episode(wm, frames, masker.table.pusher_label, args.max_steps, args.image_every)
-            curves[frames[0].num_objects][name]['com'].append(ro.com_error_cm)
-            curves[frames[0].num_objects][name]['mse'].append(ro.image_mse)
-            best = strips.get(frames[0].num_objects)
-            if name == 'full' and (best is None or len(ro.states) > len(best[0].states)):
-                strips[frames[0].num_objects] = (ro, frames)
-        if args.rollouts_only:
-            continue
-        for frame in frames[:args.frames_per_bag]:
-            row = evaluate_frame(model, frame, args.device, masker.table.names, args.refine_steps, args.refine_lr)
-            if dump:
-                stem = f'{Path(bag).name}_{frame.source.rsplit(":", 1)[1]}'
-                _png(dump / f'{stem}_render.png', _strip(row['renders']))
-                _png(dump / f'{stem}_target.png', _strip(row['targets']))
-                cv2.imwrite(str(dump / f'{stem}_mask.png'), _strip([m.astype(np.uint8) * 255 for m in row['masks']]))
-            if frame.num_objects not in previews:   # the first frame's renders, as scored (refined or not)
-                previews[frame.num_objects] = preview_grid(row['targets'], row['renders'], row['held_renders'])
-            for key in ('renders', 'held_renders', 'targets', 'masks'):
-                row.pop(key)
-            groups[frame.num_objects].append(row)
+    done, stopped = 0, False
+    try:
+        for bag in tqdm(bags, desc='evaluate', unit='bag', disable=args.quiet):
+            _evaluate_bag(bag, args, model, masker, rollout_models, curves, strips, groups, previews, dump)
+            done += 1
+    except KeyboardInterrupt:
+        stopped = True      # the bags finished so far are written below; stops_cleanly reports the stop
+        print(f'evaluate: stopped after {done} of {len(bags)} bags; writing what those give', file=sys.stderr,
+              flush=True)
     for n, grid in previews.items():
         cv2.imwrite(str(out / f'grid_{n}_objects.png'), grid)
     result = {
@@ -218,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         'checkpoint_info': extra,
         'config': model.cfg.to_dict(),
         'bags': len(bags),
+        'bags_evaluated': done,
+        'stopped': stopped,
         'refine_steps': args.refine_steps,
         'refine_lr': args.refine_lr,
         'seconds': time.monotonic() - t0,
@@ -244,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
                     'open-loop masked image error')
         for n, (ro, frames) in strips.items():
             cv2.imwrite(str(out / f'strip_{n}_objects.png'), prediction_strip(rollout_models['full'], ro, frames))
-    (out / 'evaluation.json').write_text(json.dumps(result, indent=2))
+    write_text_atomic(out / 'evaluation.json', json.dumps(result, indent=2))
     for n, per in result.get('rollouts', {}).get('by_num_objects', {}).items():
         for v, res in per.items():
             curve = res['com_error_cm']
@@ -259,8 +245,44 @@ def main(argv: list[str] | None = None) -> int:
         print(f'{n} objects: {s["frames"]} frames, masked PSNR {s["masked_psnr_mean"]:.2f} dB, held-out view '
               f'{s["heldout_view_psnr_mean"]:.2f} dB, CoM error {s["com_error_cm_mean"]:.2f} cm '
               f'(pusher {s["com_error_pusher_cm_mean"]:.2f} cm)')
-    print(f'evaluate: wrote {out / "evaluation.json"}')
+    print(f'evaluate: wrote {out / "evaluation.json"}' + (f' ({done} of {len(bags)} bags)' if stopped else ''))
+    if stopped:
+        raise KeyboardInterrupt
     return 0
+
+
+def _evaluate_bag(bag, args, model, masker, rollout_models: dict, curves: dict, strips: dict, groups: dict,
+                  previews: dict, dump: Path | None) -> None:
+    """One bag's rollouts and frames, added to ``curves`` / ``strips`` / ``groups`` / ``previews`` once all of
+    them are done (a stop in the middle of a bag leaves the results of the bags before it whole)."""
+    frames = scene_frames(bag, model.cfg, masker)
+    if not frames:
+        return
+    n = frames[0].num_objects
+    rollouts, rows = {}, []
+    for name, wm in rollout_models.items():
+        rollouts[name] = rollout_episode(wm, frames, masker.table.pusher_label, args.max_steps, args.image_every)
+    if not args.rollouts_only:
+        for frame in frames[:args.frames_per_bag]:
+            row = evaluate_frame(model, frame, args.device, masker.table.names, args.refine_steps, args.refine_lr)
+            if dump:
+                stem = f'{Path(bag).name}_{frame.source.rsplit(":", 1)[1]}'
+                _png(dump / f'{stem}_render.png', _strip(row['renders']))
+                _png(dump / f'{stem}_target.png', _strip(row['targets']))
+                cv2.imwrite(str(dump / f'{stem}_mask.png'), _strip([m.astype(np.uint8) * 255 for m in row['masks']]))
+            if frame.num_objects not in previews:   # the first frame's renders, as scored (refined or not)
+                previews[frame.num_objects] = preview_grid(row['targets'], row['renders'], row['held_renders'])
+            for key in ('renders', 'held_renders', 'targets', 'masks'):
+                row.pop(key)
+            rows.append((frame.num_objects, row))
+    for name, ro in rollouts.items():
+        curves[n][name]['com'].append(ro.com_error_cm)
+        curves[n][name]['mse'].append(ro.image_mse)
+        best = strips.get(n)
+        if name == 'full' and (best is None or len(ro.states) > len(best[0].states)):
+            strips[n] = (ro, frames)
+    for objects, row in rows:
+        groups[objects].append(row)
 
 
 if __name__ == '__main__':

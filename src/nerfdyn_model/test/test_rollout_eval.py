@@ -72,6 +72,34 @@ def test_evaluate_writes_intervals_weighted_means_and_every_episodes_curve(tmp_p
     assert (out / 'com_error.png').is_file()
 
 
+def test_evaluate_stopped_writes_the_bags_it_finished(tmp_path, bag, model, monkeypatch):
+    """Ctrl-C during the second bag: exit 0 and an evaluation.json of the first bag, marked as stopped."""
+    import json
+    import shutil
+
+    from nerfdyn_model import evaluate
+    from nerfdyn_model.checkpoint import save_checkpoint
+
+    ae = save_checkpoint(tmp_path / 'ae.pt', model)
+    bags = [bag, shutil.copytree(bag, tmp_path / 'copy' / 'episode_00001')]
+    real = evaluate.scene_frames
+    calls = []
+
+    def stop_at_the_second(bag, *rest):
+        calls.append(bag)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(bag, *rest)
+
+    monkeypatch.setattr(evaluate, 'scene_frames', stop_at_the_second)
+    out = tmp_path / 'eval'
+    assert evaluate.main(['--data', *map(str, bags), '--out', str(out), '--checkpoint', str(ae),
+                          '--frames-per-bag', '1', '--threads', '1', '--quiet']) == 0
+    result = json.loads((out / 'evaluation.json').read_text())
+    assert result['stopped'] and result['bags'] == 2 and result['bags_evaluated'] == 1
+    assert len(result['frames']) == 1
+
+
 def test_every_rollout_variant_names_config_fields():
     """Each evaluate variant's overrides are DynamicsConfig fields (a wrong name would fail mid-evaluation)."""
     from dataclasses import replace
