@@ -376,7 +376,8 @@ class WorldModel:
 
     def _node_occupancy(self, pm: PusherModel | None, latents: Tensor, centers: Tensor, boxes: Tensor) -> Tensor:
         """``decode_occupancy`` of predicted objects (latents (n, k), centers (n, 3), boxes (n, 2, 3)) through the
-        observation's memo of exact inputs (``PusherModel.memo['nodes']``): a repeat is not decoded again."""
+        observation's memo of exact inputs (``PusherModel.memo``, key ('nodes', κ, bf16)): a repeat is not
+        decoded again."""
         if not (self.cache and self.node_memo) or pm is None:
             return self.decode_occupancy(latents, centers, boxes)
         memo = pm.memo.setdefault(('nodes', self.kappa, self.bf16), {})     # grids depend on κ and precision too
