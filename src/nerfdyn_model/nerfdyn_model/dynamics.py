@@ -198,6 +198,7 @@ class PropagationNetwork(nn.Module):
         self.node = mlp([k + cfg.edge_dim, *cfg.hidden, k + 3])
         self.register_buffer('latent_mean', torch.zeros(k))
         self.register_buffer('latent_std', torch.ones(k))
+        self.sparse_inference = True      # False: every pair's message and every node's update, as in training
 
     def set_normalisation(self, latents: Tensor) -> None:
         """latents (N, k) from the training set."""
@@ -225,6 +226,26 @@ class PropagationNetwork(nn.Module):
         incoming = (adjacency.unsqueeze(-1).to(edges.dtype) * edges).sum(2)
         out = self.node(torch.cat([zn0, incoming], dim=-1))
         return out[..., :-3], out[..., -3:] * self.cfg.center_scale
+
+    def propagate_sparse(self, zn0: Tensor, zn: Tensor, centers: Tensor, start: Tensor, adjacency: Tensor,
+                         update: Tensor) -> tuple[Tensor, Tensor]:
+        """``propagate(zn0, messages(zn, centers, start), adjacency)`` at the nodes ``update`` (B, m) only, from
+        the edges A_ij = 1 into them only (zeros elsewhere): what inference needs, where a few of the B m² pairs
+        carry an edge. Returns (Δz normalised (B, m, k), Δc (B, m, 3))."""
+        B, m, k = zn.shape
+        s = self.cfg.center_scale
+        b, i, j = (adjacency & update.unsqueeze(2)).nonzero(as_tuple=True)
+        parts = [zn[b, i], zn[b, j], (centers[b, i] - centers[b, j]) / s]
+        if self.cfg.motion_features:
+            motion = (centers - start) / s
+            parts += [motion[b, i], motion[b, j]]
+        edges = self.edge(torch.cat(parts, dim=-1))
+        incoming = edges.new_zeros(B, m, edges.shape[-1]).index_put_((b, i), edges, accumulate=True)
+        ub, ui = update.nonzero(as_tuple=True)
+        out = self.node(torch.cat([zn0[ub, ui], incoming[ub, ui]], dim=-1))
+        dz = zn.new_zeros(B, m, k).index_put_((ub, ui), out[:, :-3].to(zn.dtype))
+        dc = centers.new_zeros(B, m, 3).index_put_((ub, ui), (out[:, -3:] * s).to(centers.dtype))
+        return dz, dc
 
     def forward(self, graph: GraphState, adjacency: Tensor | None = None, adjacency_fn: AdjacencyFn | None = None,
                 quasi_static: bool | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -271,7 +292,10 @@ class PropagationNetwork(nn.Module):
             update = free & (touched if quasi_static else torch.ones_like(free))
             if not update.any():
                 break
-            dz, dc = self.propagate(zn0, self.messages(zn, c, start), A)
+            if torch.is_grad_enabled() or not self.sparse_inference:
+                dz, dc = self.propagate(zn0, self.messages(zn, c, start), A)
+            else:       # inference: only the nodes updated, from their edges (same values)
+                dz, dc = self.propagate_sparse(zn0, zn, c, start, A, update)
             upd = update.unsqueeze(-1)
             z = torch.where(upd, graph.latents + dz * self.latent_std, graph.latents)
             c = torch.where(upd, graph.centers + dc, graph.centers)

@@ -256,6 +256,32 @@ def test_pusher_occupancy_memo_stays_bounded_and_keeps_serving(world, frames):
     assert torch.equal(occ, again) and len(pm.memo['occupancy']) == 3
 
 
+def test_sparse_inference_gives_the_dense_message_passing():
+    """At inference the GNN computes only the edges into the nodes it updates; the step is the dense one (every
+    pair, every node) to float rounding, with and without the quasi-static rule and with a padded graph."""
+    torch.manual_seed(0)
+    net = PropagationNetwork(DynamicsConfig(latent_dim=8, hidden=(32, 32), edge_dim=16)).eval()
+    B, m = 6, 5
+    z, c = torch.randn(B, m, 8), torch.randn(B, m, 3) * 0.05
+    mask = torch.ones(B, m, dtype=torch.bool)
+    mask[0, -1] = False
+    graph = GraphState(z, c, torch.arange(B) % m, mask, c - 0.01)
+    adjacency = torch.rand(B, m, m) < 0.3
+    for quasi_static in (True, False):
+        runs = []
+        for sparse in (True, False):
+            net.sparse_inference = sparse
+            with torch.no_grad():
+                runs.append(net(graph, adjacency=adjacency, quasi_static=quasi_static))
+        (z1, c1, t1), (z2, c2, t2) = runs
+        assert torch.allclose(z1, z2, atol=1e-6) and torch.allclose(c1, c2, atol=1e-8) and torch.equal(t1, t2)
+        assert not torch.equal(z1, z)                                     # something moved
+    net.sparse_inference = True
+    z.requires_grad_(True)
+    net(graph, adjacency=adjacency)[0].sum().backward()                 # with gradients: the dense path
+    assert z.grad is not None
+
+
 @pytest.mark.parametrize('limit', [8192, 2])
 def test_node_memo_serves_repeated_objects_with_what_decoding_gives(world, frames, limit):
     """Children of one parent share the objects the pusher does not reach, so a batch of them repeats those
