@@ -4,9 +4,10 @@
 
 ``--models NAME=AUTOENCODER,DYNAMICS ...`` measures other checkpoints instead, ``--objects 2 4`` several
 box counts, ``--plain`` also each volume model without its fast inference paths (phase convolution,
-channels-last, the memo of predicted objects' grids), ``--no-memo`` also each model without that memo
-alone, on the same scenes and seeds: the trees must be the same, only faster; ``--bf16`` also each model
-with its GNN and occupancy decoding in bf16 (fast only where the CPU has AVX512-BF16 or AMX).
+channels-last, the memo of predicted objects' grids, the GNN's messages only into the nodes it updates),
+``--no-memo`` also each model without that memo alone, on the same scenes and seeds: the trees must be the
+same, only faster; ``--bf16`` also each model with its GNN and occupancy decoding in bf16 (fast only where the
+CPU has AVX512-BF16 or AMX).
 
 One expansion = sample a target, pick the nearest node, predict the child with the world model
 (pusher T(q) from the warped feature volume, GNN with adjacency re-estimated at every message-passing
@@ -142,6 +143,7 @@ def compare_models(args) -> int:
                 for suffix, fast, memo in paths:
                     if volume:
                         ae.nerf.fast_path = fast
+                    net.sparse_inference = fast
                     key = f'{name}{suffix}_{n}objects_threads{threads}_batch16'
                     results[key] = measure(WorldModel(ae, net, node_memo=memo), scenes, names, args.samples, 16)
                     print(f'{key}: {results[key]["expansions_per_second_median"]:.1f} expansions/s', flush=True)
@@ -152,6 +154,7 @@ def compare_models(args) -> int:
                         default['tree_sizes'] == other['tree_sizes'] and default['com_paths'] == other['com_paths']
                 if volume:
                     ae.nerf.fast_path = True
+                net.sparse_inference = True
                 if args.bf16:
                     key = f'{name}_bf16_{n}objects_threads{threads}_batch16'
                     results[key] = measure(WorldModel(ae, net, bf16=True), scenes, names, args.samples, 16)
