@@ -212,13 +212,20 @@ class PropagationNetwork(nn.Module):
         """e_ij = F_e(z_i, z_j, c_i - c_j[, motion_i, motion_j]) for all pairs → (B, m, m, n_e).
 
         zn (B, m, k) normalised latents; centers (B, m, 3) now; start (B, m, 3) at the step's start."""
-        B, m, k = zn.shape
-        s = self.cfg.center_scale
-        parts = [zn.unsqueeze(2).expand(B, m, m, k), zn.unsqueeze(1).expand(B, m, m, k),
-                 (centers.unsqueeze(2) - centers.unsqueeze(1)) / s]
+        B, m = zn.shape[:2]
+        pair = (B, m, m, -1)
+        motion = (centers - start) / self.cfg.center_scale
+        return self.edge_messages(zn.unsqueeze(2).expand(pair), zn.unsqueeze(1).expand(pair),
+                                  centers.unsqueeze(2).expand(pair), centers.unsqueeze(1).expand(pair),
+                                  motion.unsqueeze(2).expand(pair), motion.unsqueeze(1).expand(pair))
+
+    def edge_messages(self, z_i: Tensor, z_j: Tensor, c_i: Tensor, c_j: Tensor, motion_i: Tensor,
+                      motion_j: Tensor) -> Tensor:
+        """F_e on matching rows (..., ·) of receivers i and senders j: normalised latents, centers (m), motions
+        this step (cm; used with ``motion_features``) → (..., n_e). The one place the edge input is laid out."""
+        parts = [z_i, z_j, (c_i - c_j) / self.cfg.center_scale]
         if self.cfg.motion_features:
-            motion = (centers - start) / s
-            parts += [motion.unsqueeze(2).expand(B, m, m, 3), motion.unsqueeze(1).expand(B, m, m, 3)]
+            parts += [motion_i, motion_j]
         return self.edge(torch.cat(parts, dim=-1))
 
     def propagate(self, zn0: Tensor, edges: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
@@ -235,11 +242,8 @@ class PropagationNetwork(nn.Module):
         B, m, k = zn.shape
         s = self.cfg.center_scale
         b, i, j = (adjacency & update.unsqueeze(2)).nonzero(as_tuple=True)
-        parts = [zn[b, i], zn[b, j], (centers[b, i] - centers[b, j]) / s]
-        if self.cfg.motion_features:
-            motion = (centers - start) / s
-            parts += [motion[b, i], motion[b, j]]
-        edges = self.edge(torch.cat(parts, dim=-1))
+        motion = (centers - start) / s
+        edges = self.edge_messages(zn[b, i], zn[b, j], centers[b, i], centers[b, j], motion[b, i], motion[b, j])
         incoming = edges.new_zeros(B, m, edges.shape[-1]).index_put_((b, i), edges, accumulate=True)
         ub, ui = update.nonzero(as_tuple=True)
         out = self.node(torch.cat([zn0[ub, ui], incoming[ub, ui]], dim=-1))
