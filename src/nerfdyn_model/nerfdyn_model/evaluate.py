@@ -19,7 +19,7 @@ import os
 import sys
 import time
 from collections import defaultdict
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -163,13 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     model.to(args.device).eval()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    dump = Path(args.dump) if args.dump else None
-    if dump:
-        dump.mkdir(parents=True, exist_ok=True)
+    if args.dump:
+        Path(args.dump).mkdir(parents=True, exist_ok=True)
     masker = Masker(load_object_table())
     pusher = masker.table.names[(masker.table.pusher_label or 1) - 1]
-    groups: dict[int, list[dict]] = defaultdict(list)
-    previews: dict[int, np.ndarray] = {}
     t0 = time.monotonic()
     rollout_models = {}
     if args.rollouts or args.rollouts_only:
@@ -184,18 +181,16 @@ def main(argv: list[str] | None = None) -> int:
             base, overrides = ROLLOUT_VARIANTS[name]
             rollout_models[name] = WorldModel(model, nets[base], device=args.device).with_dynamics(**overrides) \
                 if overrides else WorldModel(model, nets[base], device=args.device)
-    curves: dict[int, dict[str, dict[str, list]]] = defaultdict(lambda: defaultdict(lambda: {'com': [], 'mse': []}))
-    strips: dict[int, tuple] = {}
-    done, stopped = 0, False
+    results, stopped = EvaluationResults(), False
     try:
         for bag in tqdm(bags, desc='evaluate', unit='bag', disable=args.quiet):
-            _evaluate_bag(bag, args, model, masker, rollout_models, curves, strips, groups, previews, dump)
-            done += 1
+            results.add(_evaluate_bag(bag, args, model, masker, rollout_models))
     except KeyboardInterrupt:
         stopped = True      # the bags finished so far are written below; stops_cleanly reports the stop
-        print(f'evaluate: stopped after {done} of {len(bags)} bags; writing what those give', file=sys.stderr,
-              flush=True)
-    for n, grid in previews.items():
+        print(f'evaluate: stopped after {results.bags} of {len(bags)} bags; writing what those give',
+              file=sys.stderr, flush=True)
+    done, curves, strips, groups = results.bags, results.curves, results.strips, results.groups
+    for n, grid in results.previews.items():
         cv2.imwrite(str(out / f'grid_{n}_objects.png'), grid)
     result = {
         'checkpoint': str(ckpt),
@@ -251,17 +246,58 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _evaluate_bag(bag, args, model, masker, rollout_models: dict, curves: dict, strips: dict, groups: dict,
-                  previews: dict, dump: Path | None) -> None:
-    """One bag's rollouts and frames, added to ``curves`` / ``strips`` / ``groups`` / ``previews`` once all of
-    them are done (a stop in the middle of a bag leaves the results of the bags before it whole)."""
+@dataclass
+class BagResult:
+    """One bag's evaluation: its object count, each variant's rollout, its frames, its t = 0 rows and the
+    preview grid of its first scored frame (None without t = 0 metrics)."""
+
+    num_objects: int
+    rollouts: dict
+    frames: list
+    rows: list[tuple[int, dict]]
+    preview: np.ndarray | None
+
+
+@dataclass
+class EvaluationResults:
+    """What the evaluated bags add up to, per object count: the rollout curves of each variant, the longest
+    full-model rollout (for the strip), the t = 0 rows and the first preview grid. A bag is added whole, so a
+    stop in the middle of one leaves the results of the bags before it as they were."""
+
+    curves: dict = field(default_factory=lambda: defaultdict(lambda: defaultdict(lambda: {'com': [], 'mse': []})))
+    strips: dict = field(default_factory=dict)
+    groups: dict = field(default_factory=lambda: defaultdict(list))
+    previews: dict = field(default_factory=dict)
+    bags: int = 0
+
+    def add(self, bag: BagResult | None) -> None:
+        """Count the bag and add what it gave (None: a bag without usable frames)."""
+        self.bags += 1
+        if bag is None:
+            return
+        n = bag.num_objects
+        for name, ro in bag.rollouts.items():
+            self.curves[n][name]['com'].append(ro.com_error_cm)
+            self.curves[n][name]['mse'].append(ro.image_mse)
+            best = self.strips.get(n)
+            if name == 'full' and (best is None or len(ro.states) > len(best[0].states)):
+                self.strips[n] = (ro, bag.frames)
+        for objects, row in bag.rows:
+            self.groups[objects].append(row)
+        if bag.preview is not None and bag.rows:
+            self.previews.setdefault(bag.rows[0][0], bag.preview)
+
+
+def _evaluate_bag(bag, args, model, masker, rollout_models: dict) -> BagResult | None:
+    """One bag's rollouts (``rollout_models``, by variant) and t = 0 frames, per ``args``; None if the bag has
+    no usable frame. With ``args.dump`` its renders, targets and masks are written as PNGs."""
     frames = scene_frames(bag, model.cfg, masker)
     if not frames:
-        return
-    n = frames[0].num_objects
-    rollouts, rows = {}, []
-    for name, wm in rollout_models.items():
-        rollouts[name] = rollout_episode(wm, frames, masker.table.pusher_label, args.max_steps, args.image_every)
+        return None
+    rollouts = {name: rollout_episode(wm, frames, masker.table.pusher_label, args.max_steps, args.image_every)
+                for name, wm in rollout_models.items()}
+    rows, preview = [], None
+    dump = Path(args.dump) if args.dump else None
     if not args.rollouts_only:
         for frame in frames[:args.frames_per_bag]:
             row = evaluate_frame(model, frame, args.device, masker.table.names, args.refine_steps, args.refine_lr)
@@ -270,20 +306,12 @@ def _evaluate_bag(bag, args, model, masker, rollout_models: dict, curves: dict, 
                 _png(dump / f'{stem}_render.png', _strip(row['renders']))
                 _png(dump / f'{stem}_target.png', _strip(row['targets']))
                 cv2.imwrite(str(dump / f'{stem}_mask.png'), _strip([m.astype(np.uint8) * 255 for m in row['masks']]))
-            if frame.num_objects not in previews:   # the first frame's renders, as scored (refined or not)
-                previews[frame.num_objects] = preview_grid(row['targets'], row['renders'], row['held_renders'])
+            if preview is None:             # the first frame's renders, as scored (refined or not)
+                preview = preview_grid(row['targets'], row['renders'], row['held_renders'])
             for key in ('renders', 'held_renders', 'targets', 'masks'):
                 row.pop(key)
             rows.append((frame.num_objects, row))
-    for name, ro in rollouts.items():
-        curves[n][name]['com'].append(ro.com_error_cm)
-        curves[n][name]['mse'].append(ro.image_mse)
-        best = strips.get(n)
-        if name == 'full' and (best is None or len(ro.states) > len(best[0].states)):
-            strips[n] = (ro, frames)
-    for objects, row in rows:
-        groups[objects].append(row)
-
+    return BagResult(frames[0].num_objects, rollouts, frames, rows, preview)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -112,3 +112,26 @@ def test_every_rollout_variant_names_config_fields():
         cfg = replace(DynamicsConfig(), **overrides)
         assert all(getattr(cfg, k) == v for k, v in overrides.items())
     assert VARIANTS['A_dilated'][1] == {'inference_dilation': 1}
+
+
+def test_evaluation_results_add_bags_whole():
+    """Bags add up per object count: curves per variant, the longest full rollout for the strip, the first
+    preview per count; a bag without frames is counted and adds nothing."""
+    from nerfdyn_model.evaluate import BagResult, EvaluationResults
+    from nerfdyn_model.rollout_eval import Rollout
+
+    def bag(n: int, steps: int, preview: float | None) -> BagResult:
+        ro = Rollout(np.arange(steps + 1.0), np.zeros(steps + 1), [None] * (steps + 1))
+        grid = None if preview is None else np.full((2, 2), preview)
+        rows = [(n, {'psnr': 1.0})] if grid is not None else []
+        return BagResult(n, {'full': ro, 'dense': ro}, [f'frame{steps}'], rows, grid)
+
+    results = EvaluationResults()
+    for b in (bag(4, 3, 1.0), None, bag(4, 7, 2.0), bag(2, 5, None), bag(4, 5, 3.0)):
+        results.add(b)
+    assert results.bags == 5
+    assert [len(results.curves[4][v]['com']) for v in ('full', 'dense')] == [3, 3]
+    assert len(results.curves[2]['full']['mse']) == 1
+    assert results.strips[4][1] == ['frame7'] and results.strips[2][1] == ['frame5']
+    assert float(results.previews[4][0, 0]) == 1.0 and 2 not in results.previews
+    assert len(results.groups[4]) == 3 and 2 not in results.groups

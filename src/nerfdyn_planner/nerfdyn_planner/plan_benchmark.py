@@ -299,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--inference-dilation', type=int,
                    help="the full model's occupancy grids dilated by this many voxels when A is estimated in the "
                         "search (training dilates by 1; default: the checkpoint's, 0 as in the paper)")
+    p.add_argument('--pushed-only', action=argparse.BooleanOptionalAction,
+                   help="the full model moves a box only through a chain of contacts from the pusher (the dynamics' "
+                        "pushed_only rule; default: the checkpoint's, off as in the paper)")
     p.add_argument('--threads', type=int, default=1)
     p.add_argument('--bf16', choices=('off', 'on', 'auto'), default='off',
                    help="the GNN and the occupancy decoding in bf16 ('auto': where the CPU has AVX512-BF16 or AMX)")
@@ -357,7 +360,7 @@ def merge(paths: list[str], out: Path, keep_traces: str = 'all') -> int:
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
             'max_cycles', 'max_failed_executions', *BUDGET_OPTIONS[1:], *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS,
-            'autoencoder', 'dynamics_full', 'dynamics_dense', 'inference_dilation')   # other models than shipped
+            'autoencoder', 'dynamics_full', 'dynamics_dense', 'inference_dilation', 'pushed_only')   # not shipped
     out = []
     for k in keys:
         if a.get(k) is None or (k in OFF_WHEN_ZERO and not a[k]):   # runs from before the option existed, or off
@@ -392,8 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.inference_dilation is not None and args.inference_dilation < 0:
         print('plan_benchmark: --inference-dilation must be >= 0', file=sys.stderr)
         return 2
-    overrides = {'full': {} if args.inference_dilation is None else {'inference_dilation': args.inference_dilation},
-                 'dense': {}}
+    full = {k: v for k, v in (('inference_dilation', args.inference_dilation), ('pushed_only', args.pushed_only))
+            if v is not None}
+    overrides = {'full': full, 'dense': {}}
     try:
         bf16 = resolve_bf16(args.bf16)
         models = {v: WorldModel.load(args.autoencoder, getattr(args, f'dynamics_{v}'), variant=v, bf16=bf16,

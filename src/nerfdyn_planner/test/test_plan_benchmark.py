@@ -77,7 +77,7 @@ def test_planner_options_reach_their_configs():
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
          '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour',
-         '--inference-dilation', '1'])
+         '--inference-dilation', '1', '--pushed-only'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold) == (0.2, 0.3, 0.03)
@@ -112,7 +112,7 @@ def test_merge_keeps_only_the_failed_tasks_traces_without_planned_paths(tmp_path
     assert json.loads((run / 'plan_benchmark.json').read_text())['tasks'] == tasks       # the run is untouched
 
 
-def test_inference_dilation_reaches_the_full_model_only(tmp_path, monkeypatch, capsys, keep_torch_threads):
+def test_dynamics_switches_reach_the_full_model_only(tmp_path, monkeypatch, capsys, keep_torch_threads):
     from nerfdyn_model.checkpoint import CheckpointError
     from nerfdyn_model.world_model import WorldModel
 
@@ -128,5 +128,9 @@ def test_inference_dilation_reaches_the_full_model_only(tmp_path, monkeypatch, c
         return None
 
     monkeypatch.setattr(WorldModel, 'load', staticmethod(load))
-    assert plan_benchmark.main([*base, '--inference-dilation', '1']) == 2
-    assert loads['full']['inference_dilation'] == 1 and 'inference_dilation' not in loads['dense']
+    assert plan_benchmark.main([*base, '--inference-dilation', '1', '--pushed-only']) == 2
+    assert loads['full'] == {'bf16': False, 'inference_dilation': 1, 'pushed_only': True}
+    assert 'inference_dilation' not in loads['dense'] and 'pushed_only' not in loads['dense']
+    loads.clear()
+    assert plan_benchmark.main(base) == 2                          # neither given: the checkpoint's own rule
+    assert 'pushed_only' not in loads['full'] and 'inference_dilation' not in loads['full']
