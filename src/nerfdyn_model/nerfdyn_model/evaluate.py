@@ -189,7 +189,6 @@ def main(argv: list[str] | None = None) -> int:
         stopped = True      # the bags finished so far are written below; stops_cleanly reports the stop
         print(f'evaluate: stopped after {results.bags} of {len(bags)} bags; writing what those give',
               file=sys.stderr, flush=True)
-    done, curves, strips, groups = results.bags, results.curves, results.strips, results.groups
     for n, grid in results.previews.items():
         cv2.imwrite(str(out / f'grid_{n}_objects.png'), grid)
     result = {
@@ -197,33 +196,33 @@ def main(argv: list[str] | None = None) -> int:
         'checkpoint_info': extra,
         'config': model.cfg.to_dict(),
         'bags': len(bags),
-        'bags_evaluated': done,
+        'bags_evaluated': results.bags,
         'stopped': stopped,
         'refine_steps': args.refine_steps,
         'refine_lr': args.refine_lr,
         'seconds': time.monotonic() - t0,
         'machine': {'cpu_count': os.cpu_count(), 'torch_threads': torch.get_num_threads(), 'device': args.device},
-        'by_num_objects': {str(n): summarize(rows, pusher) for n, rows in sorted(groups.items())},
-        'frames': [r for n in sorted(groups) for r in groups[n]],
+        'by_num_objects': {str(n): summarize(rows, pusher) for n, rows in sorted(results.groups.items())},
+        'frames': [r for n in sorted(results.groups) for r in results.groups[n]],
     }
     if rollout_models:
         summary = {str(n): {v: {'com_error_cm': summarize_curves(c['com'], args.max_steps),
                                 'image_mse': summarize_curves(c['mse'], args.max_steps)}
-                            for v, c in per.items()} for n, per in sorted(curves.items())}
+                            for v, c in per.items()} for n, per in sorted(results.curves.items())}
         for n, per in summary.items():
             for v, res in per.items():
                 res['image_psnr_db'] = {'mean': psnr_curve(res['image_mse']['mean'])}
                 res['com_error_cm']['weighted_mean_steps_1_20'] = weighted_mean(res['com_error_cm'], 1, 20)
                 # every episode's own curve, so two models can be compared episode by episode later
                 res['com_error_cm']['per_episode'] = [[round(float(x), 4) if np.isfinite(x) else None for x in c]
-                                                      for c in curves[int(n)][v]['com']]
+                                                      for c in results.curves[int(n)][v]['com']]
         result['rollouts'] = {'max_steps': args.max_steps, 'variants': {v: ROLLOUT_VARIANTS[v] for v in args.variants},
                               'by_num_objects': summary}
         plot_curves(summary, 'com_error_cm', 'CoM error (cm)', out / 'com_error.png',
                     'open-loop center-of-mass error')
         plot_curves(summary, 'image_psnr_db', 'masked PSNR (dB)', out / 'image_error.png',
                     'open-loop masked image error')
-        for n, (ro, frames) in strips.items():
+        for n, (ro, frames) in results.strips.items():
             cv2.imwrite(str(out / f'strip_{n}_objects.png'), prediction_strip(rollout_models['full'], ro, frames))
     write_text_atomic(out / 'evaluation.json', json.dumps(result, indent=2))
     for n, per in result.get('rollouts', {}).get('by_num_objects', {}).items():
@@ -240,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'{n} objects: {s["frames"]} frames, masked PSNR {s["masked_psnr_mean"]:.2f} dB, held-out view '
               f'{s["heldout_view_psnr_mean"]:.2f} dB, CoM error {s["com_error_cm_mean"]:.2f} cm '
               f'(pusher {s["com_error_pusher_cm_mean"]:.2f} cm)')
-    print(f'evaluate: wrote {out / "evaluation.json"}' + (f' ({done} of {len(bags)} bags)' if stopped else ''))
+    print(f'evaluate: wrote {out / "evaluation.json"}' + (f' ({results.bags} of {len(bags)} bags)' if stopped else ''))
     if stopped:
         raise KeyboardInterrupt
     return 0
@@ -312,6 +311,7 @@ def _evaluate_bag(bag, args, model, masker, rollout_models: dict) -> BagResult |
                 row.pop(key)
             rows.append((frame.num_objects, row))
     return BagResult(frames[0].num_objects, rollouts, frames, rows, preview)
+
 
 if __name__ == '__main__':
     sys.exit(main())
