@@ -14,17 +14,25 @@ A command run from another one (a benchmark calling ``train_autoencoder``'s ``ma
 its own clean-up, so the outer one stops too instead of carrying on. After a stop both signals stay ignored: the
 process is ending, and Python's teardown would otherwise restore the default action and a late Ctrl-C would kill
 it with -2 (see ``node_runner``). A run that ends without a stop gets the previous handlers back.
+
+A signal can arrive while a finalizer (an object's ``__del__``, run by the garbage collector anywhere) executes;
+Python cannot raise out of a finalizer, so it would print the ``KeyboardInterrupt`` as "Exception ignored in ..."
+with a traceback and drop it, and the command would run on with its stop spent. While ``StopSignals`` is active
+that report is silenced and the stop is delivered again as soon as the finalizer has returned.
 """
 
 from __future__ import annotations
 
+import _thread
 import functools
 import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -47,6 +55,7 @@ class StopSignals:
     the previous handlers come back, or with ``restore=False`` both signals stay ignored (SIG_IGN, which the
     interpreter's teardown keeps). Set ``stopping`` to ignore signals from then on without the
     ``KeyboardInterrupt`` (the clean-up has begun). ``received`` lists the signals seen, in order.
+    A ``KeyboardInterrupt`` that a finalizer swallowed is raised again once the finalizer has returned.
     """
 
     def __init__(self, restore: bool = True) -> None:
@@ -54,25 +63,69 @@ class StopSignals:
         self.stopping = False
         self.received: list[int] = []
         self._previous: dict[int, Any] = {}
+        self._previous_hook: Callable[[Any], None] | None = None
+        self._redelivering = False
 
-    def __call__(self, signum: int, _frame: object) -> None:
-        self.received.append(signum)
-        if not self.stopping:
-            self.stopping = True
-            raise KeyboardInterrupt
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        if self._redelivering:   # a stop put off while a finalizer ran, now due: not a new signal
+            self._redelivering = False
+        else:
+            self.received.append(signum)
+        if self.stopping:
+            return
+        if in_finalizer(frame):
+            # Python cannot raise out of a finalizer: it would report the KeyboardInterrupt as a traceback and
+            # drop it, and the command would run on with its stop spent
+            self._put_off(signum)
+            return
+        self.stopping = True
+        raise KeyboardInterrupt
+
+    def _put_off(self, signum: int) -> None:
+        """Call this handler again with ``signum`` once the main thread is out of every finalizer."""
+        self._redelivering = True
+        main = threading.main_thread().ident
+
+        def deliver() -> None:
+            while in_finalizer(sys._current_frames().get(main)):
+                time.sleep(0.001)
+            _thread.interrupt_main(signum)
+
+        threading.Thread(target=deliver, name='stop-signal-redelivery', daemon=True).start()
+
+    def _unraisable(self, unraisable: Any) -> None:
+        """``sys.unraisablehook`` while active: our ``KeyboardInterrupt``, lost in a finalizer that
+        ``in_finalizer`` does not see (a weakref callback), is raised again once the hook has returned."""
+        if unraisable.exc_type is KeyboardInterrupt and self.stopping and self.received:
+            self.stopping = False
+            self._put_off(self.received[-1])
+            return
+        (self._previous_hook or sys.__unraisablehook__)(unraisable)
 
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
             self._previous = {s: signal.signal(s, self) for s in STOP_SIGNALS}
+            self._previous_hook, sys.unraisablehook = sys.unraisablehook, self._unraisable
         return self
 
     def __exit__(self, *_exc: object) -> None:
+        if self._previous_hook is not None and sys.unraisablehook == self._unraisable:
+            sys.unraisablehook = self._previous_hook
         if self._previous and not self.restore:
             ignore_stop_signals()
         elif self.restore:
             for s, handler in self._previous.items():
                 signal.signal(s, handler)
         self._previous = {}
+
+
+def in_finalizer(frame: FrameType | None) -> bool:
+    """Whether ``frame`` runs inside a finalizer (an object's ``__del__``) or an unraisable-exception hook."""
+    while frame is not None:
+        if frame.f_code.co_name in ('__del__', '_unraisable'):
+            return True
+        frame = frame.f_back
+    return False
 
 
 Main = Callable[[list[str] | None], int]

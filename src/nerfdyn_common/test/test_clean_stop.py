@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import gc
 import signal
+import sys
+import time
+import weakref
 
 import pytest
 
-from nerfdyn_common.clean_stop import stops_cleanly, write_text_atomic
+from nerfdyn_common.clean_stop import StopSignals, stops_cleanly, write_text_atomic
 
 
 @pytest.fixture
@@ -82,3 +86,63 @@ def test_a_command_run_by_another_passes_the_stop_on(keep_handlers, capsys):
     assert steps == ['inner saved']
     assert capsys.readouterr().err == 'outer: stopped (SIGINT)\n'
     assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+class SignalledWhileCollected:
+    """An object whose finalizer receives a stop signal (the garbage collector runs finalizers anywhere)."""
+
+    def __del__(self) -> None:
+        signal.raise_signal(signal.SIGINT)
+        sum(range(1000))   # the handler runs here, inside the finalizer
+
+
+def signalled(_ref: object) -> None:
+    signal.raise_signal(signal.SIGINT)
+    sum(range(1000))
+
+
+class Watched:
+    """A plain object to watch with a weak reference."""
+
+
+@pytest.mark.parametrize('mode', ['reference drop', 'garbage collector', 'weakref callback'])
+def test_a_stop_signal_inside_a_finalizer_still_stops_the_command_without_a_traceback(keep_handlers, capfd, mode):
+    ran_on, kept = [], []
+
+    @stops_cleanly('toy')
+    def main(argv=None) -> int:
+        if mode == 'reference drop':
+            SignalledWhileCollected()
+        elif mode == 'weakref callback':
+            watched = Watched()
+            kept.append(weakref.ref(watched, signalled))   # a weak reference calls back only while it lives
+            del watched
+        else:
+            cycle = SignalledWhileCollected()
+            cycle.me = cycle
+            del cycle
+            gc.collect()
+        work_until = time.monotonic() + 5.0   # the rest of the command's work
+        while time.monotonic() < work_until:
+            sum(range(1000))
+        ran_on.append(True)   # the stop was lost: the command went on
+        return 1
+
+    assert main([]) == 0
+    assert ran_on == []
+    err = capfd.readouterr().err
+    assert err == 'toy: stopped (SIGINT)\n', err
+
+
+def test_other_unraisable_reports_still_reach_the_previous_hook(keep_handlers, monkeypatch):
+    seen = []
+    monkeypatch.setattr(sys, 'unraisablehook', lambda unraisable: seen.append(unraisable.exc_type))
+
+    class FailsWhileCollected:
+        def __del__(self) -> None:
+            raise ValueError('a real bug in a finalizer')
+
+    with StopSignals():
+        FailsWhileCollected()
+    assert seen == [ValueError]
+    assert sys.unraisablehook is not None and sys.unraisablehook.__name__ == '<lambda>'
