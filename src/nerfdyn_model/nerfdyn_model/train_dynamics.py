@@ -402,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--long-push-distance', type=float, default=0.1,
                    help='xy travel (m) within the rollout that makes a start a long push')
     p.add_argument('--center-weight', type=float, default=None, help='center loss weight (default: the config)')
+    p.add_argument('--train-dilation', type=int, default=None,
+                   help='box-kernel radius (voxels) the occupancy grids grow by before A is read from them, in '
+                        'training (default: the config, or --init\'s; 0 = A as the search sees it undilated)')
     p.add_argument('--rollout-steps', type=int, default=1,
                    help='train on the mean loss of rollouts this long (1 = the one-step loss of the paper)')
     p.add_argument('--rollout-adjacency', choices=('observed', 'drifted'), default='observed',
@@ -492,6 +495,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--drift-voxels must be >= 1')
     if not 0 <= args.ema < 1:
         parser.error('--ema must be in [0, 1)')
+    if args.train_dilation is not None and args.train_dilation < 0:
+        parser.error('--train-dilation must be >= 0')
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -525,7 +530,8 @@ def main(argv: list[str] | None = None) -> int:
     ae_digest = weights_digest(ae)   # recorded in every dynamics.pt written (the weights do not change)
     cfg = replace(init.cfg if init is not None else VARIANTS[args.variant], latent_dim=ae.cfg.latent_dim,
                   **({'learning_rate': args.lr} if args.lr else {}),
-                  **({'center_loss_weight': args.center_weight} if args.center_weight is not None else {}))
+                  **({'center_loss_weight': args.center_weight} if args.center_weight is not None else {}),
+                  **({'train_dilation': args.train_dilation} if args.train_dilation is not None else {}))
     wm = WorldModel(ae, kappa=cfg.occupancy_threshold)
     cache_occupancy(wm, paths, progress=not args.quiet)
     encode_seconds = time.monotonic() - t0

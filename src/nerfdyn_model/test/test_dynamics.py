@@ -400,12 +400,25 @@ def test_train_dynamics_cli_lowers_loss(bag_root, tmp_path, model):
                '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01', '--init',
                str(out / 'dynamics.pt'), '--rollout-steps', '3', '--val-rollout-steps', '2'])
     assert rc == 0
+    assert load_dynamics(tuned / 'dynamics.pt')[0].cfg.train_dilation == VARIANTS['full'].train_dilation == 1
     tuned_hist = json.loads((tuned / 'metrics.json').read_text())['history']
     assert tuned_hist[0]['step'] == 0
     assert tuned_hist[0]['val']['loss'] == pytest.approx(hist[-1]['val']['loss'], rel=1e-5)
     assert np.isfinite(tuned_hist[-1]['train_loss']) and tuned_hist[-1]['val']['rollout']['steps'] == 2
     _, extra = load_dynamics(tuned / 'dynamics.pt')
     assert extra['rollout_steps'] == 3 and extra['init'] == str(out / 'dynamics.pt')
+
+    # --train-dilation overrides --init's: A read from undilated grids, the training pairs built that way
+    undilated = tmp_path / 'undilated'
+    rc = main(['--data', str(bag_root), '--out', str(undilated), '--autoencoder', str(ae_path), '--steps', '2',
+               '--batch', '8', '--threads', '1', '--quiet', '--val-fraction', '0.01', '--init',
+               str(out / 'dynamics.pt'), '--train-dilation', '0', '--val-rollout-steps', '0'])
+    assert rc == 0
+    net0, _ = load_dynamics(undilated / 'dynamics.pt')
+    assert net0.cfg.train_dilation == 0 and net0.cfg.inference_dilation == 0
+    assert json.loads((undilated / 'metrics.json').read_text())['config']['train_dilation'] == 0
+    fewer = build_pairs(cached, model.cfg.grid, 0, cfg.occupancy_threshold)
+    assert int(fewer.interacting.sum()) <= int(plain.interacting.sum())
 
     # --ema: dynamics.pt holds the weights' moving average, dynamics_last.pt the last step's; both validated
     averaged = tmp_path / 'averaged'
@@ -750,7 +763,8 @@ def test_validation_reports_chain_steps_apart():
     (['--push-share', '1.5'], '--push-share must be'),
     (['--chain-share', '-0.1'], '--chain-share must be'),
     (['--chain-share', '0.25', '--long-push-share', '0.3'], '--long-push-share must be'),
-    (['--long-push-share', '0.25', '--long-push-distance', '0'], '--long-push-distance must be')])
+    (['--long-push-share', '0.25', '--long-push-distance', '0'], '--long-push-distance must be'),
+    (['--train-dilation', '-1'], '--train-dilation must be')])
 def test_train_dynamics_rejects_shares_out_of_range(tmp_path, shares, message, capsys):
     from nerfdyn_model.train_dynamics import main
 
