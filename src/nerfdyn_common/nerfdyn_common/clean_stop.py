@@ -122,7 +122,7 @@ class StopSignals:
 def in_finalizer(frame: FrameType | None) -> bool:
     """Whether ``frame`` runs inside a finalizer (an object's ``__del__``) or an unraisable-exception hook."""
     while frame is not None:
-        if frame.f_code.co_name in ('__del__', '_unraisable'):
+        if frame.f_code.co_name == '__del__' or frame.f_code is StopSignals._unraisable.__code__:
             return True
         frame = frame.f_back
     return False
