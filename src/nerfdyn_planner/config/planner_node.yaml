@@ -34,6 +34,7 @@ planner_node:
     box_order: together                    # or nearest_first: one box per plan, the placed ones held
     place_pusher: true                     # pusher node at the commanded pose, not where the images put it
     replan_threshold: 0.025                # m: replan when an observed center is this far from the plan's
+    border_replan: 0.0                     # m: replan when a box is this much deeper in the border band than planned
     max_replans: 20                        # plans per task before giving up (end_reason replan_budget_spent)
     # task budgets; a *_per_box value > 0 scales with the boxes the task places, the fixed one its floor
     plans_per_box: 0                       # plans per box (0 = max_replans)

@@ -2,7 +2,10 @@
 
 Each cycle gets the state encoded from the current observation. If the task is done (by the model's
 own centers) it stops; if there is no plan, the plan is used up, or the observed centers have drifted
-more than ``replan_threshold`` from where the plan expected them, LS-RRT plans again from this state.
+more than ``replan_threshold`` from where the plan expected them, LS-RRT plans again from this state. With
+``border_replan`` it also plans again as soon as an object has come that much further into the border band
+(``object_margin`` from the workspace edge) than the plan expected: a box sliding toward the edge is caught while
+there is room behind it, before the deviation grows to ``replan_threshold``.
 Otherwise it samples short action sequences around the plan's next actions, predicts them with the
 model (one batched call per horizon step) and returns the first action of the sequence whose
 predicted centers best follow the plan's next center targets.
@@ -18,7 +21,7 @@ import numpy as np
 import torch
 
 from nerfdyn_planner.budget import FAILED_EXECUTIONS, PLANS
-from nerfdyn_planner.rrt import GoalCost, LatentRRT, PlanResult, RRTConfig
+from nerfdyn_planner.rrt import GoalCost, LatentRRT, PlanResult, RRTConfig, border_violations
 from nerfdyn_planner.tasks import Task
 
 # the reason of a plan whose tree never got better than its root: nothing to execute (the next cycle plans again)
@@ -31,6 +34,14 @@ class MPCConfig:
     candidates: int = 16             # sampled sequences per cycle (the plan's own is one of them)
     action_noise: float = 0.5        # rad: direction noise of the sampled sequences around the plan's
     replan_threshold: float = 0.025  # m: max center deviation (any object) before replanning
+    border_replan: float = 0.0       # m: replan when an object's center is this much further into the border band
+                                     # than the plan expected (any object, bystanders too: one pushed off the
+                                     # table ends the task); 0 = off
+
+    def __post_init__(self) -> None:
+        if not (self.replan_threshold > 0 and self.border_replan >= 0):
+            raise ValueError(f'replan_threshold must be > 0 and border_replan >= 0 (m), got '
+                             f'{self.replan_threshold} and {self.border_replan}')
     max_replans: int = 20
     max_failed_executions: int = 0   # the paper's criterion: give up once a plan failed to execute this many
                                      # times (a replan while a plan was being followed); 0 = no limit
@@ -118,6 +129,18 @@ class MPCController:
         watched = [i for i in GoalCost(self.task, labels, self.label_names).index.values() if i != state.pusher]
         return float(error[watched].max()) if watched else 0.0
 
+    def border_entry(self, state) -> float:
+        """How much further (m) the observed centers have come into the border band than the plan expected at
+        this step (the largest over the objects, 0 for none; the band is ``object_margin`` wide). With no plan
+        to follow: 0."""
+        if self.plan is None or self.index >= len(self.plan.com_path):
+            return 0.0
+        observed = state.com[None, :, :2].cpu().numpy()
+        expected = self.plan.com_path[self.index][None]
+        deeper = border_violations(self.rrt_cfg, observed, state.pusher) - border_violations(self.rrt_cfg, expected,
+                                                                                              state.pusher)
+        return float(max(deeper.max(), 0.0))
+
     def step(self, state) -> Decision:
         """One control cycle from the state encoded from the latest observation."""
         labels = tuple(int(k) for k in state.labels.tolist())
@@ -128,7 +151,9 @@ class MPCController:
         if self.plan is not None and tuple(self.plan.labels) != labels:
             self.plan = None                          # the set of seen objects changed
         dev = self.deviation(state)
-        if self.plan is None or self.index >= len(self.plan.actions) or dev > self.cfg.replan_threshold:
+        toward_border = self.cfg.border_replan > 0 and self.border_entry(state) > self.cfg.border_replan
+        if (self.plan is None or self.index >= len(self.plan.actions) or dev > self.cfg.replan_threshold
+                or toward_border):
             if self.plan is not None and len(self.plan.actions):
                 self.failed_executions += 1       # the plan being followed did not get the task done
             spent = self._budget_spent()

@@ -30,7 +30,7 @@ DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
                'shortcut', 'border_slack', 'border_drift', 'stuck_pushed_only', 'moving_margin', 'push_detour')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
-MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold')
+MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold', 'border_replan')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
 BUDGET_OPTIONS = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
 OFF_WHEN_ZERO = ('max_failed_executions', *BUDGET_OPTIONS[1:])
@@ -271,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MPC: a replan starts from the rest of the old plan; default: MPCConfig's (on)")
     p.add_argument('--replan-threshold', type=float,
                    help="MPC: replan when an observed center is this far (m) from the plan's; default: MPCConfig's")
+    p.add_argument('--border-replan', type=float,
+                   help='MPC: replan when an object has come this much (m) further into the border band than the '
+                        "plan expected (0 = off); default: MPCConfig's")
     p.add_argument('--hold-margin', type=float,
                    help="while another object is out, one the model has this far (m) inside its region counts as "
                         "placed (its region is shrunk by this, not goal_margin); default: PlanningSession's")

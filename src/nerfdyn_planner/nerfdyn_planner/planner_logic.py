@@ -147,9 +147,9 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     Keys: max_samples, max_seconds, rrt_batch, seed, steer, contact_tolerance, push_rollouts, push_rollout_steps,
     shortcut, replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height,
     max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance (and optionally
-    border_slack, border_drift, stuck_pushed_only, moving_margin, push_detour, max_speed, max_command_rate_hz,
-    max_failed_executions and the task budgets max_pushes, pushes_per_box, plans_per_box, max_task_seconds,
-    task_seconds_per_box: 0 or absent = not used). Raises ``ValueError`` naming the parameter at fault.
+    border_slack, border_drift, stuck_pushed_only, moving_margin, push_detour, border_replan, max_speed,
+    max_command_rate_hz, max_failed_executions and the task budgets max_pushes, pushes_per_box, plans_per_box,
+    max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises ``ValueError`` naming the parameter at fault.
     The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
     """
     lo, hi = _pair(values, 'workspace_min'), _pair(values, 'workspace_max')
@@ -183,9 +183,13 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
         raise ValueError(f'parameter max_replans: must be >= 1, got {values["max_replans"]}')
     if int(values.get('max_failed_executions', 0)) < 0:
         raise ValueError(f'parameter max_failed_executions: must be >= 0, got {values["max_failed_executions"]}')
-    mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']),
-                    reuse_plan=bool(values['reuse_plan']),
-                    max_failed_executions=int(values.get('max_failed_executions', 0)))
+    try:
+        mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']),
+                        reuse_plan=bool(values['reuse_plan']),
+                        border_replan=float(values.get('border_replan', MPCConfig.border_replan)),
+                        max_failed_executions=int(values.get('max_failed_executions', 0)))
+    except ValueError as exc:
+        raise ValueError(f'controller parameters (replan_threshold, border_replan): {exc}') from None
     budget_names = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
     try:
         budget = BudgetConfig(**{k: type(getattr(BudgetConfig, k))(values[k]) for k in budget_names if k in values})

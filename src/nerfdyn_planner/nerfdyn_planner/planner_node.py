@@ -160,6 +160,10 @@ PARAMETERS: dict[str, tuple] = {
                            'not where the images put it (they are off by up to 2 cm when boxes occlude it)', {}),
     'replan_threshold': (0.025, 'replan when an observed center is this far (m) from where the plan expected it',
                          floats(1e-4, 1.0)),
+    'border_replan': (MPCConfig.border_replan, 'replan as soon as an object has come this much (m) further into '
+                                               'the 4 cm border band than the plan expected: a box sliding toward '
+                                               'the edge is caught while the pusher has room behind it (0 = off)',
+                      floats(0.0, 0.1)),
     'max_replans': (20, 'plans per task before giving up (end_reason replan_budget_spent)', ints(1, 1_000_000)),
     'plans_per_box': (0, 'plans per box the task places, at least max_replans (0 = max_replans alone)',
                       ints(0, 1_000_000)),

@@ -118,6 +118,20 @@ class RRTConfig:
             raise ValueError(f'progress_quantile must be in (0, 1], got {self.progress_quantile}')
 
 
+def shrunk_workspace(cfg: RRTConfig, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (2,) corners of ``cfg``'s workspace shrunk by ``margin`` (m) on every side."""
+    return np.asarray(cfg.workspace_min) + margin, np.asarray(cfg.workspace_max) - margin
+
+
+def border_violations(cfg: RRTConfig, centers: np.ndarray, pusher: int, margin: float | None = None) -> np.ndarray:
+    """(B, m) how far (m, x and y summed) each object's center (B, m, 2) lies beyond ``cfg``'s workspace shrunk
+    by ``margin`` (default ``cfg.object_margin``); 0 for the pusher (column ``pusher``)."""
+    lo, hi = shrunk_workspace(cfg, cfg.object_margin if margin is None else margin)
+    out = (np.clip(lo - centers, 0, None) + np.clip(centers - hi, 0, None)).sum(-1)
+    out[:, pusher] = 0.0
+    return out
+
+
 @dataclass
 class PlanResult:
     """What a search returns.
@@ -282,7 +296,7 @@ class LatentRRT:
 
     # ----------------------------------------------------------------- sampling
     def _lo_hi(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
-        return np.asarray(self.cfg.workspace_min) + margin, np.asarray(self.cfg.workspace_max) - margin
+        return shrunk_workspace(self.cfg, margin)
 
     def sample_targets(self, com: np.ndarray, costs: np.ndarray, n: int, pusher: int,
                        goal_cost: GoalCost, dists: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -386,10 +400,7 @@ class LatentRRT:
     def border_violations(self, centers: np.ndarray, pusher: int, margin: float | None = None) -> np.ndarray:
         """(B, m) how far (m, x and y summed) each object's center (B, m, 2) lies beyond the workspace shrunk
         by ``margin`` (default ``object_margin``); 0 for the pusher (column ``pusher``)."""
-        lo, hi = self._lo_hi(self.cfg.object_margin if margin is None else margin)
-        out = (np.clip(lo - centers, 0, None) + np.clip(centers - hi, 0, None)).sum(-1)
-        out[:, pusher] = 0.0
-        return out
+        return border_violations(self.cfg, centers, pusher, margin)
 
     def moving_toward_border(self, parent: np.ndarray, child: np.ndarray, pusher: int) -> np.ndarray:
         """(B,) whether a step from centers ``parent`` to ``child`` (B, m, 2) moves an object (by more than

@@ -71,6 +71,8 @@ def test_settings_from_parameters():
                                   'max_failed_executions': 10})
     assert b.budget == BudgetConfig(pushes_per_box=40, plans_per_box=4, max_task_seconds=600.0)
     assert b.mpc.max_failed_executions == 10
+    assert s.mpc.border_replan == 0.0
+    assert settings_from_parameters({**PARAMS, 'border_replan': 0.005}).mpc.border_replan == 0.005
 
 
 @pytest.mark.parametrize('change,text', [
@@ -89,6 +91,7 @@ def test_settings_from_parameters():
     ({'max_failed_executions': -1}, 'max_failed_executions'),
     ({'border_slack': -0.001}, 'border_slack'),
     ({'moving_margin': -0.01}, 'moving_margin'),
+    ({'border_replan': -0.01}, 'border_replan'),
 ])
 def test_bad_parameters_name_the_parameter(change, text):
     with pytest.raises(ValueError, match=text):

@@ -734,6 +734,26 @@ def _run_until_nothing_is_sent(mpc: MPCController, s: ToyState, cycles: int = 20
     return d, s
 
 
+def test_a_box_sliding_into_the_border_band_makes_the_controller_replan_only_with_border_replan():
+    """Yellow, a bystander 3.5 cm from the edge (0.5 cm into the 4 cm band), slides 1 cm toward it (less than the
+    3 cm deviation threshold): ``border_replan`` catches it; off, the plan goes on. Sliding inward is no reason."""
+    for border_replan, slide, expected in ((0.005, 0.01, 'replanned'), (0.0, 0.01, 'executing'),
+                                           (0.005, -0.01, 'executing')):
+        model = ToyPushModel()
+        mpc = MPCController(model, _one_object_task(), NAMES, RRTConfig(max_samples=4000, max_seconds=30, seed=0),
+                            MPCConfig(candidates=1, replan_threshold=0.03, border_replan=border_replan))
+        s = _state((-0.10, 0.0), (-0.04, 0.0), (0.0, 0.165))
+        d = mpc.step(s)
+        assert d.status == 'replanned'
+        s = model.step_batch([s], torch.as_tensor(d.action[None], dtype=torch.float32))[0]
+        assert mpc.border_entry(s) == pytest.approx(0.0, abs=1e-6)
+        s.com[2, 1] += slide
+        assert mpc.border_entry(s) == pytest.approx(max(slide, 0.0), abs=1e-6)
+        assert mpc.step(s).status == expected, (border_replan, slide)
+    with pytest.raises(ValueError, match='border_replan'):
+        MPCConfig(border_replan=-0.01)
+
+
 def test_mpc_gives_up_after_max_failed_executions_as_the_paper_counts_them():
     """Each plan's execution fails (the disc is glued down): the third failure ends the task, for good,
     until a reset refills the budget. The first plan is no failure, so three failures take three plans."""
