@@ -149,8 +149,8 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance (and optionally
     border_slack, border_drift, stuck_pushed_only, moving_margin, push_detour, border_replan, max_speed,
     max_command_rate_hz, max_failed_executions and the task budgets max_pushes, pushes_per_box, plans_per_box,
-    max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises ``ValueError`` naming the parameter at fault.
-    The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
+    max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises ``ValueError`` naming the parameter at
+    fault. The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
     """
     lo, hi = _pair(values, 'workspace_min'), _pair(values, 'workspace_max')
     try:
