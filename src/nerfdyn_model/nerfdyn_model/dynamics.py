@@ -65,6 +65,8 @@ class DynamicsConfig:
     occupancy_threshold: float = 20.0               # κ for occupancy grids and centers of mass (see below)
     train_dilation: int = 1                         # box-kernel radius (voxels) for training and 'once'
     inference_dilation: int = 0                     # for 'estimated' at inference (paper: none)
+    dilate_pusher_only: bool = False                # inference_dilation for the pusher's contacts only (ours):
+                                                    # boxes resting side by side stay apart in A as undilated
     center_scale: float = 0.01                      # centers enter the GNN in cm
     motion_features: bool = True                    # edges also see how far both nodes moved this step
     center_loss_weight: float = 1.0
@@ -99,18 +101,28 @@ def dilate_occupancy(occupancy: Tensor, radius: int) -> Tensor:
     return (F.max_pool3d(x, 2 * radius + 1, stride=1, padding=radius) > 0).reshape(shape)
 
 
-def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0) -> Tensor:
+def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0, dilated_node: int | None = None) -> Tensor:
     """A_ij = 1 if the (dilated) occupancy grids of objects i and j share a voxel, i ≠ j.
 
     Args:
         occupancy: (B, m, D, H, W) bool.
+        radius: the box-kernel radius (voxels) the grids grow by.
+        dilated_node: if given, only the pairs with this node (the pusher) read the grown grids; the other
+            pairs read the grids as they are.
     Returns:
         (B, m, m) bool, zero diagonal.
     """
-    occ = dilate_occupancy(occupancy, radius).flatten(2).float()                 # (B, m, N)
-    overlap = torch.bmm(occ, occ.transpose(1, 2)) > 0
-    eye = torch.eye(occ.shape[1], dtype=torch.bool, device=occ.device)
-    return overlap & ~eye
+    def overlap(grids: Tensor) -> Tensor:
+        flat = grids.flatten(2).float()                                          # (B, m, N)
+        return torch.bmm(flat, flat.transpose(1, 2)) > 0
+
+    grown = overlap(dilate_occupancy(occupancy, radius))
+    if dilated_node is not None and radius > 0:
+        pairs = torch.zeros_like(grown)
+        pairs[:, dilated_node, :] = pairs[:, :, dilated_node] = True
+        grown = (grown & pairs) | overlap(occupancy)
+    eye = torch.eye(occupancy.shape[1], dtype=torch.bool, device=occupancy.device)
+    return grown & ~eye
 
 
 def shift_grid_xy(occupancy: Tensor, dy: int, dx: int) -> Tensor:

@@ -465,7 +465,8 @@ class WorldModel:
         with self._autocast():
             if cfg.adjacency == 'estimated':
                 def adjacency_fn(z, c, changed):
-                    return adjacency_from_occupancy(current_occupancy(z, c, changed), cfg.inference_dilation)
+                    return adjacency_from_occupancy(current_occupancy(z, c, changed), cfg.inference_dilation,
+                                                    a if cfg.dilate_pusher_only else None)
                 z1, c1, _ = self.dyn(graph, adjacency_fn=adjacency_fn)
             elif cfg.adjacency == 'once':
                 z1, c1, _ = self.dyn(graph, adjacency=adjacency_from_occupancy(occ0, cfg.train_dilation))

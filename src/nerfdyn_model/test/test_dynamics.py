@@ -50,6 +50,13 @@ def test_adjacency_overlapping_vs_separated_boxes():
     assert dil[0, 2] and dil[2, 0]                          # the dilated grids bridge the one-voxel gap
     assert not dil[0, 3]
     assert dilate_occupancy(a, 1).sum() > a.sum()
+    # only the pairs with node 2 read the grown grids: 0-2 bridged; 2's and 0's gaps to 3 stay
+    grids = torch.stack([a, touching, near, far, _box_grid(grid, (0, 7, 2), (3, 10, 6))]).unsqueeze(0)
+    assert adjacency_from_occupancy(grids, radius=1)[0, 0, 4]       # a and the fifth: one voxel apart
+    only = adjacency_from_occupancy(grids, radius=1, dilated_node=2)[0]
+    assert only[0, 2] and only[2, 0] and only[0, 1]                 # grown for 2's pairs, touching as it is
+    assert not only[0, 4] and not only[4, 0] and not only[2, 3]     # 0-4 not 2's pair: no bridge
+    assert torch.equal(adjacency_from_occupancy(grids, radius=0, dilated_node=2), adjacency_from_occupancy(grids))
 
 
 def _graph(B=2, m=4, k=8, seed=0) -> GraphState:

@@ -302,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--inference-dilation', type=int,
                    help="the full model's occupancy grids dilated by this many voxels when A is estimated in the "
                         "search (training dilates by 1; default: the checkpoint's, 0 as in the paper)")
+    p.add_argument('--dilate-pusher-only', action=argparse.BooleanOptionalAction,
+                   help="with --inference-dilation: only the pusher's contacts are read from the dilated grids, the "
+                        "boxes' among themselves undilated (default: the checkpoint's, off)")
     p.add_argument('--pushed-only', action=argparse.BooleanOptionalAction,
                    help="the full model moves a box only through a chain of contacts from the pusher (the dynamics' "
                         "pushed_only rule; default: the checkpoint's, off as in the paper)")
@@ -363,7 +366,8 @@ def merge(paths: list[str], out: Path, keep_traces: str = 'all') -> int:
 def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
             'max_cycles', 'max_failed_executions', *BUDGET_OPTIONS[1:], *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS,
-            'autoencoder', 'dynamics_full', 'dynamics_dense', 'inference_dilation', 'pushed_only')   # not shipped
+            'autoencoder', 'dynamics_full', 'dynamics_dense', 'inference_dilation', 'pushed_only',
+            'dilate_pusher_only')   # not shipped
     out = []
     for k in keys:
         if a.get(k) is None or (k in OFF_WHEN_ZERO and not a[k]):   # runs from before the option existed, or off
@@ -398,8 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.inference_dilation is not None and args.inference_dilation < 0:
         print('plan_benchmark: --inference-dilation must be >= 0', file=sys.stderr)
         return 2
-    full = {k: v for k, v in (('inference_dilation', args.inference_dilation), ('pushed_only', args.pushed_only))
-            if v is not None}
+    full = {k: v for k, v in (('inference_dilation', args.inference_dilation), ('pushed_only', args.pushed_only),
+                              ('dilate_pusher_only', args.dilate_pusher_only)) if v is not None}
     overrides = {'full': full, 'dense': {}}
     try:
         bf16 = resolve_bf16(args.bf16)

@@ -128,9 +128,9 @@ def test_dynamics_switches_reach_the_full_model_only(tmp_path, monkeypatch, caps
         return None
 
     monkeypatch.setattr(WorldModel, 'load', staticmethod(load))
-    assert plan_benchmark.main([*base, '--inference-dilation', '1', '--pushed-only']) == 2
-    assert loads['full'] == {'bf16': False, 'inference_dilation': 1, 'pushed_only': True}
-    assert 'inference_dilation' not in loads['dense'] and 'pushed_only' not in loads['dense']
+    assert plan_benchmark.main([*base, '--inference-dilation', '1', '--pushed-only', '--dilate-pusher-only']) == 2
+    assert loads['full'] == {'bf16': False, 'inference_dilation': 1, 'pushed_only': True, 'dilate_pusher_only': True}
+    assert not {'inference_dilation', 'pushed_only', 'dilate_pusher_only'} & set(loads['dense'])
     loads.clear()
     assert plan_benchmark.main(base) == 2                          # neither given: the checkpoint's own rule
     assert 'pushed_only' not in loads['full'] and 'inference_dilation' not in loads['full']
