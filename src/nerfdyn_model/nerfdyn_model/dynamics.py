@@ -19,6 +19,7 @@ too, so an isolated node never changes and its cached occupancy stays valid.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 
@@ -48,6 +49,11 @@ class DynamicsConfig:
     the pusher, are updated at every step, and the GNN's error on that contact (millimeters per step) makes
     them creep in every prediction; under quasi-static pushing nothing moves that the pusher does not reach.
 
+    ``still_distance`` (a departure, inference only): at each message-passing step, a node whose update would
+    move its center less than this in the plane keeps its state from before the step. With dilated grids a box
+    next to the pusher gets an edge before it is touched, and the GNN answers with a sub-millimeter update;
+    holding it avoids that creep, and the box needs no new occupancy decode, which is most of the search's cost.
+
     ``occupancy_threshold``: the shipped cpu autoencoder's density is soft, so κ = 2 (its default)
     gives grids 3x the true box volume whose neighbours nearly always overlap; at κ = 20 the grids
     hold about the boxes' true volume (71 voxels against ~77) with the same center-of-mass error.
@@ -67,6 +73,10 @@ class DynamicsConfig:
     inference_dilation: int = 0                     # for 'estimated' at inference (paper: none)
     dilate_pusher_only: bool = False                # inference_dilation for the pusher's contacts only (ours):
                                                     # boxes resting side by side stay apart in A as undilated
+    dilate_moved_only: bool = False                 # inference_dilation for the contacts of boxes this step
+                                                    # has moved so far only (ours): chains of pushed boxes
+    still_distance: float = 0.0                     # m, inference (ours): a node the GNN moves less than this in
+                                                    # the plane stays as it was (see below); 0 = off (paper)
     center_scale: float = 0.01                      # centers enter the GNN in cm
     motion_features: bool = True                    # edges also see how far both nodes moved this step
     center_loss_weight: float = 1.0
@@ -79,6 +89,10 @@ class DynamicsConfig:
             raise ValueError(f'message_steps must be >= 1, got {self.message_steps}')
         if self.train_dilation < 0 or self.inference_dilation < 0:
             raise ValueError('dilations must be >= 0')
+        if self.dilate_pusher_only and self.dilate_moved_only:
+            raise ValueError('dilate_pusher_only and dilate_moved_only exclude each other')
+        if not (math.isfinite(self.still_distance) and self.still_distance >= 0):
+            raise ValueError(f'still_distance must be a finite distance >= 0 m, got {self.still_distance}')
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -101,14 +115,14 @@ def dilate_occupancy(occupancy: Tensor, radius: int) -> Tensor:
     return (F.max_pool3d(x, 2 * radius + 1, stride=1, padding=radius) > 0).reshape(shape)
 
 
-def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0, dilated_node: int | None = None) -> Tensor:
+def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0, dilated: Tensor | None = None) -> Tensor:
     """A_ij = 1 if the (dilated) occupancy grids of objects i and j share a voxel, i ≠ j.
 
     Args:
         occupancy: (B, m, D, H, W) bool.
         radius: the box-kernel radius (voxels) the grids grow by.
-        dilated_node: if given, only the pairs with this node (the pusher) read the grown grids; the other
-            pairs read the grids as they are.
+        dilated: (B, m) bool; if given, only the pairs with at least one of these nodes read the grown grids,
+            the other pairs the grids as they are.
     Returns:
         (B, m, m) bool, zero diagonal.
     """
@@ -117,9 +131,8 @@ def adjacency_from_occupancy(occupancy: Tensor, radius: int = 0, dilated_node: i
         return torch.bmm(flat, flat.transpose(1, 2)) > 0
 
     grown = overlap(dilate_occupancy(occupancy, radius))
-    if dilated_node is not None and radius > 0:
-        pairs = torch.zeros_like(grown)
-        pairs[:, dilated_node, :] = pairs[:, :, dilated_node] = True
+    if dilated is not None and radius > 0:
+        pairs = dilated.unsqueeze(2) | dilated.unsqueeze(1)
         grown = (grown & pairs) | overlap(occupancy)
     eye = torch.eye(occupancy.shape[1], dtype=torch.bool, device=occupancy.device)
     return grown & ~eye
@@ -312,6 +325,8 @@ class PropagationNetwork(nn.Module):
                 dz, dc = self.propagate(zn0, self.messages(zn, c, start), A)
             else:       # inference: only the nodes updated, from their edges (same values)
                 dz, dc = self.propagate_sparse(zn0, zn, c, start, A, update)
+            if cfg.still_distance > 0 and not torch.is_grad_enabled():
+                update = update & (dc[..., :2].norm(dim=-1) >= cfg.still_distance)
             upd = update.unsqueeze(-1)
             z = torch.where(upd, graph.latents + dz * self.latent_std, graph.latents)
             c = torch.where(upd, graph.centers + dc, graph.centers)

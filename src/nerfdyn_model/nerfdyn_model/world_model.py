@@ -465,8 +465,15 @@ class WorldModel:
         with self._autocast():
             if cfg.adjacency == 'estimated':
                 def adjacency_fn(z, c, changed):
+                    dilated = None                      # every pair reads the dilated grids
+                    if cfg.dilate_pusher_only:
+                        dilated = torch.zeros_like(changed)
+                        dilated[:, a] = True
+                    elif cfg.dilate_moved_only:
+                        dilated = changed.clone()
+                        dilated[:, a] = False
                     return adjacency_from_occupancy(current_occupancy(z, c, changed), cfg.inference_dilation,
-                                                    a if cfg.dilate_pusher_only else None)
+                                                    dilated)
                 z1, c1, _ = self.dyn(graph, adjacency_fn=adjacency_fn)
             elif cfg.adjacency == 'once':
                 z1, c1, _ = self.dyn(graph, adjacency=adjacency_from_occupancy(occ0, cfg.train_dilation))

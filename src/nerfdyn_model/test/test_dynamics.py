@@ -53,10 +53,15 @@ def test_adjacency_overlapping_vs_separated_boxes():
     # only the pairs with node 2 read the grown grids: 0-2 bridged; 2's and 0's gaps to 3 stay
     grids = torch.stack([a, touching, near, far, _box_grid(grid, (0, 7, 2), (3, 10, 6))]).unsqueeze(0)
     assert adjacency_from_occupancy(grids, radius=1)[0, 0, 4]       # a and the fifth: one voxel apart
-    only = adjacency_from_occupancy(grids, radius=1, dilated_node=2)[0]
+    node2 = torch.tensor([[False, False, True, False, False]])
+    only = adjacency_from_occupancy(grids, radius=1, dilated=node2)[0]
     assert only[0, 2] and only[2, 0] and only[0, 1]                 # grown for 2's pairs, touching as it is
     assert not only[0, 4] and not only[4, 0] and not only[2, 3]     # 0-4 not 2's pair: no bridge
-    assert torch.equal(adjacency_from_occupancy(grids, radius=0, dilated_node=2), adjacency_from_occupancy(grids))
+    assert torch.equal(adjacency_from_occupancy(grids, radius=0, dilated=node2), adjacency_from_occupancy(grids))
+    both = adjacency_from_occupancy(grids, radius=1, dilated=node2 | torch.tensor([[0, 0, 0, 0, 1]]).bool())[0]
+    assert both[0, 2] and both[0, 4] and not both[2, 3]             # 4's pairs grown too
+    with pytest.raises(ValueError, match='exclude'):
+        DynamicsConfig(dilate_pusher_only=True, dilate_moved_only=True)
 
 
 def _graph(B=2, m=4, k=8, seed=0) -> GraphState:
@@ -120,6 +125,31 @@ def test_pushed_only_moves_what_a_chain_of_contacts_from_the_pusher_reaches():
     A2 = torch.ones(2, 2, 2, dtype=torch.bool) & ~torch.eye(2, dtype=torch.bool)
     for a, b in zip(_net(pushed_only=True)(one_box, adjacency=A2), _net()(one_box, adjacency=A2), strict=True):
         assert torch.equal(a, b)
+
+
+def test_still_distance_holds_the_nodes_the_gnn_barely_moves_at_inference_only():
+    """Every box feels the pusher; the gate between the middle two of the boxes' planar updates keeps the smaller half
+    exactly as they were and moves the rest as without it. Training (gradients on) is never gated."""
+    graph = _graph(m=6)
+    A = torch.zeros(2, 6, 6, dtype=torch.bool)
+    A[:, 1:, 0] = True
+    with torch.no_grad():
+        z_free, c_free, _ = _net(message_steps=1)(graph, adjacency=A)
+    step = (c_free - graph.centers)[:, 1:, :2].norm(dim=-1)                 # (2, 5) each box's planar update
+    middle = step.flatten().sort().values[4:6]
+    gate = float(middle.mean())                                             # halfway: clear of both
+    with torch.no_grad():
+        z, c, touched = _net(message_steps=1, still_distance=gate)(graph, adjacency=A)
+    held = torch.cat([torch.zeros(2, 1, dtype=torch.bool), step < gate], 1)
+    moving = torch.cat([torch.zeros(2, 1, dtype=torch.bool), step >= gate], 1)
+    assert held.any() and moving.any() and touched[:, 1:].all()
+    assert torch.equal(z[held], graph.latents[held]) and torch.equal(c[held], graph.centers[held])
+    assert torch.equal(z[moving], z_free[moving]) and torch.equal(c[moving], c_free[moving])
+    z_train, _, _ = _net(message_steps=1, still_distance=gate)(graph, adjacency=A)     # gradients on
+    assert torch.allclose(z_train, z_free)
+    for bad in (-0.001, float('nan'), float('inf')):
+        with pytest.raises(ValueError, match='still_distance'):
+            DynamicsConfig(still_distance=bad)
 
 
 def test_controlled_node_is_held_fixed():
@@ -219,6 +249,34 @@ def test_cached_equals_uncached(world, frames, adjacency):
         assert torch.equal(a.latents, b.latents) and torch.equal(a.centers, b.centers)
         assert torch.equal(a.occupancy, b.occupancy)
         assert torch.allclose(a.com, b.com, atol=1e-6)
+
+
+@pytest.mark.parametrize(('rule', 'expected'), [({}, None), ({'dilate_pusher_only': True}, 'pusher'),
+                                                ({'dilate_moved_only': True}, 'moved')])
+def test_the_dilation_rules_grow_the_grids_of_the_pairs_they_name(world, frames, monkeypatch, rule, expected):
+    """At each message-passing step the world model names the nodes whose pairs read dilated grids: all
+    (None), the pusher's, or the boxes the step has moved so far (never the pusher)."""
+    import nerfdyn_model.world_model as world_model
+
+    seen = []
+
+    def spy(occupancy, radius=0, dilated=None):
+        seen.append(None if dilated is None else dilated.clone())
+        return adjacency_from_occupancy(occupancy, radius, dilated)
+
+    monkeypatch.setattr(world_model, 'adjacency_from_occupancy', spy)
+    wm = world(True, inference_dilation=1, quasi_static=False, **rule)
+    state = wm.encode_frame(frames[0])
+    wm.step(state, (0.02, 0.0))
+    a = state.pusher
+    assert len(seen) == wm.dyn.cfg.message_steps and state.latents.shape[0] >= 3      # the pusher and boxes
+    for step, mask in enumerate(seen):
+        if expected is None:
+            assert mask is None
+        elif expected == 'pusher':
+            assert mask[0, a] and mask.sum() == 1
+        else:          # no box has moved before the first step; every box after it (quasi_static off)
+            assert not mask[0, a] and (mask.sum() == 0 if step == 0 else mask.sum() == mask.shape[1] - 1)
 
 
 def test_batch_step_equals_single_steps(world, frames):

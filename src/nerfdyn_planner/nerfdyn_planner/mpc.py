@@ -13,6 +13,7 @@ predicted centers best follow the plan's next center targets.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -37,17 +38,22 @@ class MPCConfig:
     border_replan: float = 0.0       # m: replan when an object's center is this much further into the border band
                                      # than the plan expected (any object, bystanders too: one pushed off the
                                      # table ends the task); 0 = off
-
-    def __post_init__(self) -> None:
-        if not (self.replan_threshold > 0 and self.border_replan >= 0):
-            raise ValueError(f'replan_threshold must be > 0 and border_replan >= 0 (m), got '
-                             f'{self.replan_threshold} and {self.border_replan}')
     max_replans: int = 20
     max_failed_executions: int = 0   # the paper's criterion: give up once a plan failed to execute this many
                                      # times (a replan while a plan was being followed); 0 = no limit
     pusher_weight: float = 0.5       # weight of the pusher in the tracking cost
     reuse_plan: bool = True          # a replan first tries the rest of the old plan from the new state
                                      # (kept if the model says it still solves; else a branch to grow on)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.replan_threshold) and self.replan_threshold > 0):
+            raise ValueError(f'replan_threshold must be a finite distance > 0 m, got {self.replan_threshold}')
+        if not (math.isfinite(self.border_replan) and self.border_replan >= 0):
+            raise ValueError(f'border_replan must be a finite distance >= 0 m, got {self.border_replan}')
+        if self.max_replans < 1:
+            raise ValueError(f'max_replans must be >= 1, got {self.max_replans}')
+        if self.max_failed_executions < 0:
+            raise ValueError(f'max_failed_executions must be >= 0, got {self.max_failed_executions}')
 
 
 @dataclass

@@ -305,6 +305,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--dilate-pusher-only', action=argparse.BooleanOptionalAction,
                    help="with --inference-dilation: only the pusher's contacts are read from the dilated grids, the "
                         "boxes' among themselves undilated (default: the checkpoint's, off)")
+    p.add_argument('--dilate-moved-only', action=argparse.BooleanOptionalAction,
+                   help="with --inference-dilation: only the contacts of boxes the step has moved so far are read "
+                        "from the dilated grids (a pushed chain of boxes), the rest undilated (default: the "
+                        "checkpoint's, off)")
+    p.add_argument('--adjacency', choices=('estimated', 'once'),
+                   help="the full model's A in the search: 'estimated' again at every message-passing step from "
+                        "the undilated grids (the paper), 'once' per step from the grids dilated as in training "
+                        "(default: the checkpoint's)")
+    p.add_argument('--still-distance', type=float, metavar='M',
+                   help="the full model keeps a node in place whose update would move it less than this (m) in "
+                        "the plane (the dynamics' still_distance rule; default: the checkpoint's, 0 = off as in "
+                        "the paper)")
     p.add_argument('--pushed-only', action=argparse.BooleanOptionalAction,
                    help="the full model moves a box only through a chain of contacts from the pusher (the dynamics' "
                         "pushed_only rule; default: the checkpoint's, off as in the paper)")
@@ -367,7 +379,7 @@ def _argv_of(a: dict) -> list[str]:
     keys = ('objects', 'tasks', 'first_seed', 'configs', 'max_samples', 'max_seconds', 'max_replans', 'max_pushes',
             'max_cycles', 'max_failed_executions', *BUDGET_OPTIONS[1:], *RRT_OPTIONS, *SESSION_OPTIONS, *MPC_OPTIONS,
             'autoencoder', 'dynamics_full', 'dynamics_dense', 'inference_dilation', 'pushed_only',
-            'dilate_pusher_only')   # not shipped
+            'dilate_pusher_only', 'dilate_moved_only', 'adjacency', 'still_distance')   # not shipped
     out = []
     for k in keys:
         if a.get(k) is None or (k in OFF_WHEN_ZERO and not a[k]):   # runs from before the option existed, or off
@@ -403,7 +415,10 @@ def main(argv: list[str] | None = None) -> int:
         print('plan_benchmark: --inference-dilation must be >= 0', file=sys.stderr)
         return 2
     full = {k: v for k, v in (('inference_dilation', args.inference_dilation), ('pushed_only', args.pushed_only),
-                              ('dilate_pusher_only', args.dilate_pusher_only)) if v is not None}
+                              ('dilate_pusher_only', args.dilate_pusher_only),
+                              ('dilate_moved_only', args.dilate_moved_only), ('adjacency', args.adjacency),
+                              ('still_distance', args.still_distance))
+            if v is not None}
     overrides = {'full': full, 'dense': {}}
     try:
         bf16 = resolve_bf16(args.bf16)

@@ -177,19 +177,14 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     except ValueError as exc:
         raise ValueError(f'planner parameters (max_samples, max_seconds, rrt_batch, steer, contact_tolerance, '
                          f'push_rollouts, push_rollout_steps, border_slack, moving_margin): {exc}') from None
-    if not (math.isfinite(float(values['replan_threshold'])) and float(values['replan_threshold']) > 0):
-        raise ValueError(f'parameter replan_threshold: must be > 0 m, got {values["replan_threshold"]}')
-    if int(values['max_replans']) < 1:
-        raise ValueError(f'parameter max_replans: must be >= 1, got {values["max_replans"]}')
-    if int(values.get('max_failed_executions', 0)) < 0:
-        raise ValueError(f'parameter max_failed_executions: must be >= 0, got {values["max_failed_executions"]}')
     try:
         mpc = MPCConfig(replan_threshold=float(values['replan_threshold']), max_replans=int(values['max_replans']),
                         reuse_plan=bool(values['reuse_plan']),
                         border_replan=float(values.get('border_replan', MPCConfig.border_replan)),
                         max_failed_executions=int(values.get('max_failed_executions', 0)))
     except ValueError as exc:
-        raise ValueError(f'controller parameters (replan_threshold, border_replan): {exc}') from None
+        raise ValueError(f'controller parameters (replan_threshold, border_replan, max_replans, '
+                         f'max_failed_executions): {exc}') from None
     budget_names = ('max_pushes', 'pushes_per_box', 'plans_per_box', 'max_task_seconds', 'task_seconds_per_box')
     try:
         budget = BudgetConfig(**{k: type(getattr(BudgetConfig, k))(values[k]) for k in budget_names if k in values})

@@ -77,7 +77,8 @@ def test_planner_options_reach_their_configs():
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
          '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour',
-         '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005'])
+         '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005', '--adjacency', 'once',
+         '--still-distance', '0.001', '--dilate-moved-only'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold, mpc.border_replan) == (0.2, 0.3, 0.03, 0.005)
@@ -128,9 +129,12 @@ def test_dynamics_switches_reach_the_full_model_only(tmp_path, monkeypatch, caps
         return None
 
     monkeypatch.setattr(WorldModel, 'load', staticmethod(load))
-    assert plan_benchmark.main([*base, '--inference-dilation', '1', '--pushed-only', '--dilate-pusher-only']) == 2
-    assert loads['full'] == {'bf16': False, 'inference_dilation': 1, 'pushed_only': True, 'dilate_pusher_only': True}
-    assert not {'inference_dilation', 'pushed_only', 'dilate_pusher_only'} & set(loads['dense'])
+    assert plan_benchmark.main([*base, '--inference-dilation', '1', '--pushed-only', '--dilate-pusher-only',
+                                '--adjacency', 'once', '--still-distance', '0.001', '--no-dilate-moved-only']) == 2
+    assert loads['full'] == {'bf16': False, 'inference_dilation': 1, 'pushed_only': True, 'dilate_pusher_only': True,
+                             'dilate_moved_only': False, 'adjacency': 'once', 'still_distance': 0.001}
+    assert not {'inference_dilation', 'pushed_only', 'dilate_pusher_only', 'dilate_moved_only', 'adjacency',
+                'still_distance'} & set(loads['dense'])
     loads.clear()
     assert plan_benchmark.main(base) == 2                          # neither given: the checkpoint's own rule
     assert 'pushed_only' not in loads['full'] and 'inference_dilation' not in loads['full']

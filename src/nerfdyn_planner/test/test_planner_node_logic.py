@@ -85,6 +85,8 @@ def test_settings_from_parameters():
     ({'push_rollouts': -1}, 'push_rollouts'),
     ({'contact_tolerance': -0.01}, 'contact_tolerance'),
     ({'replan_threshold': 0.0}, 'replan_threshold'),
+    ({'replan_threshold': float('inf')}, 'replan_threshold'),
+    ({'border_replan': float('nan')}, 'border_replan'),
     ({'max_replans': 0}, 'max_replans'),
     ({'observation_timeout_s': 0.0}, 'observation_timeout_s'),
     ({'pushes_per_box': -2}, 'pushes_per_box'),
