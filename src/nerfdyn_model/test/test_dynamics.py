@@ -70,6 +70,19 @@ def _graph(B=2, m=4, k=8, seed=0) -> GraphState:
                       torch.zeros(B, dtype=torch.long), torch.ones(B, m, dtype=torch.bool))
 
 
+@pytest.mark.parametrize('radius', [1, 2, 5])
+def test_dilation_by_shifted_slices_is_the_3d_max_pool(radius):
+    """The separable dilation gives the grids a (2r+1)^3 max pool with zero padding gives (clipped at the grid,
+    also where the kernel is larger than the grid)."""
+    g = torch.Generator().manual_seed(radius)
+    for shape in ((2, 3, 8, 32, 32), (1, 2, 2, 3, 3)):
+        occ = torch.rand(shape, generator=g) > 0.9
+        pooled = torch.nn.functional.max_pool3d(occ.reshape(-1, 1, *shape[-3:]).float(), 2 * radius + 1, stride=1,
+                                                padding=radius) > 0
+        assert torch.equal(dilate_occupancy(occ, radius), pooled.reshape(shape))
+    assert torch.equal(dilate_occupancy(occ, 0), occ)
+
+
 def test_drift_table_tells_which_drifts_part_or_join_two_boxes():
     grid = (4, 16, 16)
     pusher = _box_grid(grid, (0, 6, 2), (2, 9, 5))          # x 2-4, y 6-8
