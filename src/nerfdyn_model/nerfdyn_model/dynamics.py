@@ -109,7 +109,7 @@ def dilate_occupancy(occupancy: Tensor, radius: int) -> Tensor:
     """(..., D, H, W) bool grids grown by a (2r+1)^3 box kernel of ones, clipped to the grid.
 
     The cube is the product of three intervals, so the grids grow along one axis at a time by ORs of shifted
-    slices: the same grids as a 3-D max pool, 30x faster on CPU (the search dilates at every message-passing
+    slices: the same grids as a 3-D max pool, 25-30x faster on CPU (the search dilates at every message-passing
     step)."""
     out = occupancy
     if radius <= 0:
