@@ -94,6 +94,10 @@ class RRTConfig:
                                           # where the model stops it, and one it shoves into a neighbour shoves that
                                           # on further than predicted (0: off, only object_margin). Moved: more than
                                           # in the parent's zero-action child (the model's drift is not the action's)
+    chain_guard: bool = False             # a step may not bring a box another box shoves into the border band if
+                                          # that box's push went on fully through their contact (footprint
+                                          # models): the full model's sparse A sees a chain's contact late and
+                                          # under-predicts how far the shoved box goes (off: the model's word)
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
@@ -118,6 +122,10 @@ class RRTConfig:
             raise ValueError(f'progress_quantile must be in (0, 1], got {self.progress_quantile}')
 
 
+# m: two boxes whose centers are closer than their footprint radii plus this touch, for ``chain_guard``
+CHAIN_CONTACT_SLACK = 0.01
+
+
 def shrunk_workspace(cfg: RRTConfig, margin: float) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (2,) corners of ``cfg``'s workspace shrunk by ``margin`` (m) on every side."""
     return np.asarray(cfg.workspace_min) + margin, np.asarray(cfg.workspace_max) - margin
@@ -126,10 +134,15 @@ def shrunk_workspace(cfg: RRTConfig, margin: float) -> tuple[np.ndarray, np.ndar
 def border_violations(cfg: RRTConfig, centers: np.ndarray, pusher: int, margin: float | None = None) -> np.ndarray:
     """(B, m) how far (m, x and y summed) each object's center (B, m, 2) lies beyond ``cfg``'s workspace shrunk
     by ``margin`` (default ``cfg.object_margin``); 0 for the pusher (column ``pusher``)."""
-    lo, hi = shrunk_workspace(cfg, cfg.object_margin if margin is None else margin)
-    out = (np.clip(lo - centers, 0, None) + np.clip(centers - hi, 0, None)).sum(-1)
+    out = _beyond(cfg, centers, cfg.object_margin if margin is None else margin)
     out[:, pusher] = 0.0
     return out
+
+
+def _beyond(cfg: RRTConfig, points: np.ndarray, margin: float) -> np.ndarray:
+    """(...) how far (m, x and y summed) points (..., 2) lie beyond ``cfg``'s workspace shrunk by ``margin``."""
+    lo, hi = shrunk_workspace(cfg, margin)
+    return (np.clip(lo - points, 0, None) + np.clip(points - hi, 0, None)).sum(-1)
 
 
 @dataclass
@@ -426,6 +439,35 @@ class LatentRRT:
         return bool(self.moving_toward_border(drift.zero_action_centers(parent_state)[None], child_com[None],
                                               pusher)[0])
 
+    def shoves_into_band(self, parent: np.ndarray, child: np.ndarray, pusher: int, radii: np.ndarray | None) -> bool:
+        """Whether ``chain_guard`` prunes the step from centers ``parent`` to ``child`` (m, 2): a box the step moves
+        (by more than ``free_motion``) touches another box that is outside the border band at the parent (its
+        footprint radii, (m,), plus ``CHAIN_CONTACT_SLACK``), and that one, moved on by the part of the first's
+        motion along their contact line it was not predicted to make, would lie in the band. False when the
+        guard is off or the model gives no footprints."""
+        if not self.cfg.chain_guard or radii is None:
+            return False
+        motion = child - parent
+        moved = np.linalg.norm(motion, axis=1) > self.cfg.free_motion
+        moved[pusher] = False
+        if not moved.any():
+            return False
+        outside = _beyond(self.cfg, parent, self.cfg.object_margin) <= 0
+        outside[pusher] = False
+        for a in np.flatnonzero(moved):
+            offset = child - child[a]
+            dist = np.linalg.norm(offset, axis=1)
+            touching = outside & (dist < radii[a] + radii + CHAIN_CONTACT_SLACK) & (dist > 1e-9)
+            touching[a] = False
+            for b in np.flatnonzero(touching):
+                normal = offset[b] / dist[b]
+                unpredicted = float((motion[a] - motion[b]) @ normal)
+                if unpredicted <= 0:
+                    continue
+                if _beyond(self.cfg, child[b] + unpredicted * normal, self.cfg.object_margin) > 1e-4:
+                    return True
+        return False
+
     def _border_allowance(self, root_violation: float) -> float:
         """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
         there is no slack (then only the parent's counts), else the root's plus ``border_slack``."""
@@ -565,6 +607,7 @@ class LatentRRT:
             violation = border_violation(child_com)
             for n, r in enumerate(live):
                 if self._moves_into_band(r.state, r.com, child_com[n], pusher, drift) or \
+                        self.shoves_into_band(r.com, child_com[n], pusher, radii) or \
                         (self._toward_border(violation[n], r.violation, allowance) and
                          not (drift is not None and drift.explains(r.state, violation[n]))):
                     r.alive = False
@@ -707,8 +750,8 @@ class LatentRRT:
         weights[pusher] = cfg.pusher_weight
         # footprints from the model's occupancy at the root (objects keep their shape when pushed)
         footprints = getattr(self.model, 'footprint_radii', None)
-        steering = cfg.steer > 0 or cfg.push_rollouts > 0
-        radii = footprints(root) if footprints is not None and steering else None
+        uses_footprints = cfg.steer > 0 or cfg.push_rollouts > 0 or cfg.chain_guard
+        radii = footprints(root) if footprints is not None and uses_footprints else None
 
         def border_violation(c: np.ndarray) -> np.ndarray:
             """(B,) summed distance (m) of the objects' centers (B, m, 2) beyond the inner workspace."""
@@ -727,7 +770,8 @@ class LatentRRT:
             nonlocal N, solved_at
             if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
                 return False
-            if self._moves_into_band(states[par], com[par], c, pusher, drift):
+            if self._moves_into_band(states[par], com[par], c, pusher, drift) or \
+                    self.shoves_into_band(com[par], c, pusher, radii):
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist

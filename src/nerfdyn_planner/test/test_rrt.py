@@ -877,3 +877,64 @@ def test_detour_point_is_the_aim_when_the_line_is_clear():
     assert via == pytest.approx([0.01 - (0.05 + 2 * RRTConfig.clearance), 0.08])
     com[2] = [0.0, -0.2]                                                       # beyond the aim: not in the way
     assert np.array_equal(rrt.detour_point(com, 1, aim, 0, radii), aim)
+
+
+class _FootprintToy(ToyPushModel):
+    """The toy with footprints but, as a sparse adjacency makes the model, no disc–disc contact: a disc pushed
+    into another passes through it, the other left where it was."""
+
+    def footprint_radii(self, state) -> np.ndarray:
+        radii = np.full(len(state.com), self.r)
+        radii[state.pusher] = self.rp
+        return radii
+
+
+def test_chain_guard_prunes_a_step_that_shoves_a_box_into_the_band():
+    """Blue is pushed 4 cm up into yellow, 1 cm outside the band: yellow, moved on by the part of blue's motion
+    it was not predicted to make, would lie in the band. Predicted to go along, moving away from it, already in
+    the band, the guard off or no footprints: not pruned."""
+    cfg = RRTConfig(chain_guard=True)
+    edge = cfg.workspace_max[1] - cfg.object_margin                     # where the band starts
+    rrt = LatentRRT(_FootprintToy(), _one_object_task(), NAMES, cfg)
+    radii = np.array([0.015, 0.025, 0.025])
+    parent = np.array([[0.0, edge - 0.15], [0.0, edge - 0.08], [0.0, edge - 0.01]])
+    child = parent + [[0.0, 0.04], [0.0, 0.04], [0.0, 0.0]]             # blue 3 cm below yellow: touching
+    assert rrt.shoves_into_band(parent, child, 0, radii)
+    along = child + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.04]]               # the model shoves yellow itself
+    assert not rrt.shoves_into_band(parent, along, 0, radii)
+    half = child + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.005]]               # only part of the way: still in
+    assert rrt.shoves_into_band(parent, half, 0, radii)
+    far = parent + [[0.0, 0.01], [0.0, 0.01], [0.0, 0.0]]               # 6 cm apart: not touching
+    assert not rrt.shoves_into_band(parent, far, 0, radii)
+    beside = np.array([[-0.055, edge + 0.01], [-0.055, edge - 0.01], [0.0, edge - 0.01]])
+    away = beside + [[0.0, -0.02], [0.0, -0.02], [0.0, 0.0]]           # blue beside yellow, pulled down
+    assert not rrt.shoves_into_band(beside, away, 0, radii)
+    inside = parent + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.02]]             # yellow starts in the band
+    assert not rrt.shoves_into_band(inside, inside + (child - parent), 0, radii)
+    assert not rrt.shoves_into_band(parent, child, 0, None)
+    off = LatentRRT(_FootprintToy(), _one_object_task(), NAMES, RRTConfig())
+    assert not off.shoves_into_band(parent, child, 0, radii)
+
+
+def _flagged_steps(rrt: LatentRRT, com_path: np.ndarray, radii: np.ndarray) -> int:
+    return sum(rrt.shoves_into_band(a, b, 0, radii) for a, b in zip(com_path[:-1], com_path[1:], strict=True))
+
+
+def test_plans_with_the_chain_guard_never_shove_a_box_into_the_band():
+    """Blue's region reaches up to yellow, which rests 1 cm outside the band: pushed straight up, blue runs
+    into yellow's footprint, which the model (no disc–disc contact) leaves in place. With the guard the plan
+    still solves the task, and no step of it would shove yellow into the band."""
+    model = _FootprintToy()
+    edge = RRTConfig().workspace_max[1] - RRTConfig().object_margin
+    root = _state((0.0, edge - 0.2), (0.0, edge - 0.13), (0.0, edge - 0.01))
+    task = Task({'blue': GoalRegion('blue', -0.1, edge - 0.06, 0.1, edge)})
+    radii = model.footprint_radii(root)
+    flagged = {}
+    for guard in (False, True):
+        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, push_rollouts=2, chain_guard=guard)
+        rrt = LatentRRT(model, task, NAMES, cfg)
+        result = rrt.plan(root)
+        assert result.solved
+        flagged[guard] = _flagged_steps(LatentRRT(model, task, NAMES, replace(cfg, chain_guard=True)),
+                                        result.com_path, radii)
+    assert flagged[False] > 0 and flagged[True] == 0
