@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -917,7 +918,7 @@ def test_chain_guard_prunes_a_step_that_shoves_a_box_into_the_band():
 
 
 def _flagged_steps(rrt: LatentRRT, com_path: np.ndarray, radii: np.ndarray) -> int:
-    return sum(rrt.shoves_into_band(a, b, 0, radii) for a, b in zip(com_path[:-1], com_path[1:], strict=True))
+    return sum(rrt.shoves_into_band(a, b, 0, radii) for a, b in pairwise(com_path))
 
 
 def test_plans_with_the_chain_guard_never_shove_a_box_into_the_band():
