@@ -77,8 +77,8 @@ def test_planner_options_reach_their_configs():
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
          '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour',
-         '--chain-guard', '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005', '--adjacency', 'once',
-         '--still-distance', '0.001', '--dilate-moved-only'])
+         '--chain-guard', '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005',
+         '--adjacency', 'once', '--still-distance', '0.001', '--dilate-moved-only'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold, mpc.border_replan) == (0.2, 0.3, 0.03, 0.005)
