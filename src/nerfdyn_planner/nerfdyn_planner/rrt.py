@@ -95,9 +95,9 @@ class RRTConfig:
                                           # on further than predicted (0: off, only object_margin). Moved: more than
                                           # in the parent's zero-action child (the model's drift is not the action's)
     chain_guard: bool = False             # a step may not bring a box another box shoves into the border band if
-                                          # that box's push went on fully through their contact (footprint
-                                          # models): the full model's sparse A sees a chain's contact late and
-                                          # under-predicts how far the shoved box goes (off: the model's word)
+                                          # that box's push went on fully through their contact, summed along
+                                          # the path (footprint models): the full model's sparse A sees a
+                                          # chain's contact late and under-predicts how far the shoved box goes
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
@@ -221,7 +221,8 @@ def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
 @dataclass
 class _PushRollout:
     """One greedy push sequence of :meth:`LatentRRT.push_rollouts`: the objects' order, their aim points,
-    where it is (state, centers com (m, 2), border violation) and the branch it has grown."""
+    where it is (state, centers com (m, 2), border violation, ``chain_guard``'s carried shoves (m, 2)) and the
+    branch it has grown."""
 
     STALL_STEPS = 20
 
@@ -237,6 +238,7 @@ class _PushRollout:
     best: float = np.inf
     stalled: int = 0
     current: int = -1
+    carried: np.ndarray | None = None
     actions: list = field(default_factory=list)
     states: list = field(default_factory=list)
     coms: list = field(default_factory=list)
@@ -439,34 +441,42 @@ class LatentRRT:
         return bool(self.moving_toward_border(drift.zero_action_centers(parent_state)[None], child_com[None],
                                               pusher)[0])
 
-    def shoves_into_band(self, parent: np.ndarray, child: np.ndarray, pusher: int, radii: np.ndarray | None) -> bool:
-        """Whether ``chain_guard`` prunes the step from centers ``parent`` to ``child`` (m, 2): a box the step moves
-        (by more than ``free_motion``) touches another box that is outside the border band at the parent (its
-        footprint radii, (m,), plus ``CHAIN_CONTACT_SLACK``), and that one, moved on by the part of the first's
-        motion along their contact line it was not predicted to make, would lie in the band. False when the
-        guard is off or the model gives no footprints."""
+    def chain_shove(self, parent: np.ndarray, child: np.ndarray, pusher: int, radii: np.ndarray | None,
+                    carried: np.ndarray | None = None) -> tuple[bool, np.ndarray]:
+        """``chain_guard`` on the step from centers ``parent`` to ``child`` (m, 2).
+
+        A box the step moves (by more than ``free_motion``) that touches another box (their footprint radii,
+        (m,), plus ``CHAIN_CONTACT_SLACK``) moves that one on by the part of its motion along their contact
+        line the model did not predict it to make; ``carried`` (m, 2) sums these shoves along the path so far
+        (None: none), as small steps of one long push each shove a little. The step is pruned when a box
+        outside the border band at the parent (its center plus what it carried) would lie in the band.
+
+        Returns: (pruned, the child's carried shoves (m, 2)); never pruned when the guard is off or the model
+        gives no footprints.
+        """
+        carry = np.zeros_like(parent) if carried is None else carried.copy()
         if not self.cfg.chain_guard or radii is None:
-            return False
+            return False, carry
         motion = child - parent
         moved = np.linalg.norm(motion, axis=1) > self.cfg.free_motion
         moved[pusher] = False
         if not moved.any():
-            return False
-        outside = _beyond(self.cfg, parent, self.cfg.object_margin) <= 0
+            return False, carry
+        outside = _beyond(self.cfg, parent + carry, self.cfg.object_margin) <= 0
         outside[pusher] = False
         for a in np.flatnonzero(moved):
             offset = child - child[a]
             dist = np.linalg.norm(offset, axis=1)
-            touching = outside & (dist < radii[a] + radii + CHAIN_CONTACT_SLACK) & (dist > 1e-9)
-            touching[a] = False
+            touching = (dist < radii[a] + radii + CHAIN_CONTACT_SLACK) & (dist > 1e-9)
+            touching[[a, pusher]] = False
             for b in np.flatnonzero(touching):
                 normal = offset[b] / dist[b]
-                unpredicted = float((motion[a] - motion[b]) @ normal)
-                if unpredicted <= 0:
-                    continue
-                if _beyond(self.cfg, child[b] + unpredicted * normal, self.cfg.object_margin) > 1e-4:
-                    return True
-        return False
+                if motion[a] @ normal > 0:                  # a moves into b (not away, not b into a)
+                    carry[b] += max(0.0, float((motion[a] - motion[b]) @ normal)) * normal
+        # the model's own prediction is the border rules' to judge: only boxes the guard moved on
+        shoved = outside & (np.abs(carry).sum(1) > 0)
+        pruned = bool((shoved & (_beyond(self.cfg, child + carry, self.cfg.object_margin) > 1e-4)).any())
+        return pruned, carry
 
     def _border_allowance(self, root_violation: float) -> float:
         """The summed border violation (m) any node may have, given the root's: 0 when the root has none or
@@ -606,12 +616,13 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             for n, r in enumerate(live):
-                if self._moves_into_band(r.state, r.com, child_com[n], pusher, drift) or \
-                        self.shoves_into_band(r.com, child_com[n], pusher, radii) or \
+                shoved, carried = self.chain_shove(r.com, child_com[n], pusher, radii, r.carried)
+                if shoved or self._moves_into_band(r.state, r.com, child_com[n], pusher, drift) or \
                         (self._toward_border(violation[n], r.violation, allowance) and
                          not (drift is not None and drift.explains(r.state, violation[n]))):
                     r.alive = False
                     continue
+                r.carried = carried
                 r.extend(acts[n], children[n], child_com[n], int(cost[n]), float(dist[n]), float(violation[n]))
                 if cost[n] == 0 and not goal_cost.missing:
                     r.solved, r.alive = True, False
@@ -735,6 +746,7 @@ class LatentRRT:
         cap = cfg.max_samples + cfg.batch
         m = len(labels)
         com = np.zeros((cap, m, 2))
+        carried = np.zeros((cap, m, 2))        # chain_guard's shoves the model did not predict, summed from the root
         parent = np.full(cap, -1, np.int64)
         actions = np.zeros((cap, 2))
         costs = np.zeros(cap, np.int64)
@@ -770,8 +782,10 @@ class LatentRRT:
             nonlocal N, solved_at
             if self._toward_border(v, violation[par], allowance) and not drift.explains(states[par], v):
                 return False
-            if self._moves_into_band(states[par], com[par], c, pusher, drift) or \
-                    self.shoves_into_band(com[par], c, pusher, radii):
+            if self._moves_into_band(states[par], com[par], c, pusher, drift):
+                return False
+            shoved, carried[N] = self.chain_shove(com[par], c, pusher, radii, carried[par])
+            if shoved:
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1
             costs[N], dists[N] = cost, dist

@@ -900,25 +900,50 @@ def test_chain_guard_prunes_a_step_that_shoves_a_box_into_the_band():
     radii = np.array([0.015, 0.025, 0.025])
     parent = np.array([[0.0, edge - 0.15], [0.0, edge - 0.08], [0.0, edge - 0.01]])
     child = parent + [[0.0, 0.04], [0.0, 0.04], [0.0, 0.0]]             # blue 3 cm below yellow: touching
-    assert rrt.shoves_into_band(parent, child, 0, radii)
+    assert rrt.chain_shove(parent, child, 0, radii)[0]
     along = child + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.04]]               # the model shoves yellow itself
-    assert not rrt.shoves_into_band(parent, along, 0, radii)
+    assert not rrt.chain_shove(parent, along, 0, radii)[0]
     half = child + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.005]]               # only part of the way: still in
-    assert rrt.shoves_into_band(parent, half, 0, radii)
+    assert rrt.chain_shove(parent, half, 0, radii)[0]
     far = parent + [[0.0, 0.01], [0.0, 0.01], [0.0, 0.0]]               # 6 cm apart: not touching
-    assert not rrt.shoves_into_band(parent, far, 0, radii)
+    assert not rrt.chain_shove(parent, far, 0, radii)[0]
     beside = np.array([[-0.055, edge + 0.01], [-0.055, edge - 0.01], [0.0, edge - 0.01]])
     away = beside + [[0.0, -0.02], [0.0, -0.02], [0.0, 0.0]]           # blue beside yellow, pulled down
-    assert not rrt.shoves_into_band(beside, away, 0, radii)
+    assert not rrt.chain_shove(beside, away, 0, radii)[0]
     inside = parent + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.02]]             # yellow starts in the band
-    assert not rrt.shoves_into_band(inside, inside + (child - parent), 0, radii)
-    assert not rrt.shoves_into_band(parent, child, 0, None)
+    assert not rrt.chain_shove(inside, inside + (child - parent), 0, radii)[0]
+    assert not rrt.chain_shove(parent, child, 0, None)[0]
     off = LatentRRT(_FootprintToy(), _one_object_task(), NAMES, RRTConfig())
-    assert not off.shoves_into_band(parent, child, 0, radii)
+    assert not off.chain_shove(parent, child, 0, radii)[0]
 
 
 def _flagged_steps(rrt: LatentRRT, com_path: np.ndarray, radii: np.ndarray) -> int:
-    return sum(rrt.shoves_into_band(a, b, 0, radii) for a, b in pairwise(com_path))
+    """How many steps of a path ``rrt``'s chain guard prunes, its carried shoves summed along the path."""
+    flagged, carried = 0, None
+    for a, b in pairwise(com_path):
+        pruned, carried = rrt.chain_shove(a, b, 0, radii, carried)
+        flagged += pruned
+    return flagged
+
+
+def test_chain_guard_sums_the_shoves_of_a_long_push():
+    """Blue pushes yellow, 2.5 cm outside the band, 1 cm a step; the model moves yellow only 2 mm of each:
+    8 mm a step unpredicted, so the third step would take it into the band."""
+    cfg = RRTConfig(chain_guard=True)
+    edge = cfg.workspace_max[1] - cfg.object_margin
+    rrt = LatentRRT(_FootprintToy(), _one_object_task(), NAMES, cfg)
+    radii = np.array([0.015, 0.025, 0.025])
+    com = np.array([[0.0, edge - 0.115], [0.0, edge - 0.075], [0.0, edge - 0.025]])
+    step = np.array([[0.0, 0.01], [0.0, 0.01], [0.0, 0.002]])
+    carried, pruned = None, []
+    for _ in range(3):
+        p, carried = rrt.chain_shove(com, com + step, 0, radii, carried)
+        pruned.append(p)
+        com = com + step
+    assert pruned == [False, False, True]
+    assert carried[2] == pytest.approx([0.0, 0.024])
+    assert carried[:2] == pytest.approx(np.zeros((2, 2)))
+    assert not rrt.chain_shove(com - step, com, 0, radii)[0]                   # that step alone: kept
 
 
 def test_plans_with_the_chain_guard_never_shove_a_box_into_the_band():
