@@ -259,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "border margin (0: off); default: RRTConfig's")
     p.add_argument('--chain-guard', action=argparse.BooleanOptionalAction,
                    help='LS-RRT: a step may not bring a box that another box shoves into the border band, had '
-                        "the push gone on fully through their contact; default: RRTConfig's")
+                        'the pushes gone on fully through their contacts, summed along the plan; '
+                        "default: RRTConfig's")
     p.add_argument('--push-detour', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: push rollouts take a box round another lying across its straight line to its "
                         "goal; default: RRTConfig's")

@@ -144,8 +144,9 @@ PARAMETERS: dict[str, tuple] = {
     'push_detour': (RRTConfig.push_detour, 'LS-RRT: push rollouts take a box round another lying across its '
                                            'straight line to its goal instead of shoving that one on', {}),
     'chain_guard': (RRTConfig.chain_guard, 'LS-RRT: a step may not bring a box that another box shoves into '
-                                           'the 4 cm border band, had the push gone on fully through their '
-                                           'contact (the full model under-predicts such chains)', {}),
+                                           'the 4 cm border band, had the pushes gone on fully through their '
+                                           'contacts, summed along the plan (the full model under-predicts '
+                                           'such chains)', {}),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

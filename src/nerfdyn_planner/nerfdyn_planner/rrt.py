@@ -454,15 +454,17 @@ class LatentRRT:
         Returns: (pruned, the child's carried shoves (m, 2)); never pruned when the guard is off or the model
         gives no footprints.
         """
-        carry = np.zeros_like(parent) if carried is None else carried.copy()
+        if carried is None:
+            carried = np.zeros_like(parent)
         if not self.cfg.chain_guard or radii is None:
-            return False, carry
+            return False, carried
         motion = child - parent
         moved = np.linalg.norm(motion, axis=1) > self.cfg.free_motion
         moved[pusher] = False
         if not moved.any():
-            return False, carry
-        outside = _beyond(self.cfg, parent + carry, self.cfg.object_margin) <= 0
+            return False, carried
+        carry = carried.copy()
+        outside = _beyond(self.cfg, parent + carried, self.cfg.object_margin) <= 0
         outside[pusher] = False
         for a in np.flatnonzero(moved):
             offset = child - child[a]
