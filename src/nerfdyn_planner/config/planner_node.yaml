@@ -29,6 +29,7 @@ planner_node:
     moving_margin: 0.0                     # m: a box a step moves is kept this much further from the border
     push_detour: false                     # push rollouts take a box round another in its way
     chain_guard: false                     # no step may let a box shove another into the border band
+    placed_guard: false                    # ... nor shove a placed box out of its goal region
     reuse_plan: true                       # a replan starts from the rest of the old plan
     goal_margin: 0.02                      # m: plan for goal regions shrunk by this
     hold_margin: 0.005                     # m: while another box is out, one this far inside counts as placed

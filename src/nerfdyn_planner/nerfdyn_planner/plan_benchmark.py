@@ -29,7 +29,7 @@ DEFAULT_OUT = Path(__file__).resolve().parent.parent / 'benchmarks'
 # the planner options a run may set (None: the library's default), by the config they go to
 RRT_OPTIONS = ('steer', 'progress_quantile', 'push_rollouts', 'push_rollout_steps', 'contact_tolerance', 'step_cost',
                'shortcut', 'border_slack', 'border_drift', 'stuck_pushed_only', 'moving_margin', 'push_detour',
-               'chain_guard')
+               'chain_guard', 'placed_guard')
 SESSION_OPTIONS = ('place_pusher', 'goal_margin', 'hold_margin', 'box_order')
 MPC_OPTIONS = ('action_noise', 'pusher_weight', 'reuse_plan', 'replan_threshold', 'border_replan')
 # task budgets (nerfdyn_planner.budget), and the record's 'end' for the budget that ended a task
@@ -261,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='LS-RRT: a step may not bring a box that another box shoves into the border band, had '
                         'the pushes gone on fully through their contacts, summed along the plan; '
                         "default: RRTConfig's")
+    p.add_argument('--placed-guard', action=argparse.BooleanOptionalAction,
+                   help='LS-RRT: a step may not take a box out of its goal region by shoving it with another box '
+                        "further than the model predicts (chain-guard's summed shoves); default: RRTConfig's")
     p.add_argument('--push-detour', action=argparse.BooleanOptionalAction,
                    help="LS-RRT: push rollouts take a box round another lying across its straight line to its "
                         "goal; default: RRTConfig's")

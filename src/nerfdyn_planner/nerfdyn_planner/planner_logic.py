@@ -147,10 +147,11 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
     Keys: max_samples, max_seconds, rrt_batch, seed, steer, contact_tolerance, push_rollouts, push_rollout_steps,
     shortcut, replan_threshold, max_replans, reuse_plan, workspace_min, workspace_max, workspace_margin, push_height,
     max_step, max_observation_age_s, command_settle_s, observation_timeout_s, pusher_tolerance (and optionally
-    border_slack, border_drift, stuck_pushed_only, moving_margin, push_detour, chain_guard, border_replan, max_speed,
-    max_command_rate_hz, max_failed_executions and the task budgets max_pushes, pushes_per_box, plans_per_box,
-    max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises ``ValueError`` naming the parameter at
-    fault. The RRT's action step is ``max_step``, so planned steps are exactly what the envelope lets through.
+    border_slack, border_drift, stuck_pushed_only, moving_margin, push_detour, chain_guard, placed_guard,
+    border_replan, max_speed, max_command_rate_hz, max_failed_executions and the task budgets max_pushes,
+    pushes_per_box, plans_per_box, max_task_seconds, task_seconds_per_box: 0 or absent = not used). Raises
+    ``ValueError`` naming the parameter at fault. The RRT's action step is ``max_step``, so planned steps are
+    exactly what the envelope lets through.
     """
     lo, hi = _pair(values, 'workspace_min'), _pair(values, 'workspace_max')
     try:
@@ -174,7 +175,8 @@ def settings_from_parameters(values: Mapping) -> PlannerSettings:
                         stuck_pushed_only=bool(values.get('stuck_pushed_only', RRTConfig.stuck_pushed_only)),
                         moving_margin=float(values.get('moving_margin', RRTConfig.moving_margin)),
                         push_detour=bool(values.get('push_detour', RRTConfig.push_detour)),
-                        chain_guard=bool(values.get('chain_guard', RRTConfig.chain_guard)))
+                        chain_guard=bool(values.get('chain_guard', RRTConfig.chain_guard)),
+                        placed_guard=bool(values.get('placed_guard', RRTConfig.placed_guard)))
     except ValueError as exc:
         raise ValueError(f'planner parameters (max_samples, max_seconds, rrt_batch, steer, contact_tolerance, '
                          f'push_rollouts, push_rollout_steps, border_slack, moving_margin): {exc}') from None

@@ -147,6 +147,10 @@ PARAMETERS: dict[str, tuple] = {
                                            'the 4 cm border band, had the pushes gone on fully through their '
                                            'contacts, summed along the plan (the full model under-predicts '
                                            'such chains)', {}),
+    'placed_guard': (RRTConfig.placed_guard, 'LS-RRT: a step may not take a box out of its goal region by '
+                                             'shoving it with another box further than the model predicts '
+                                             '(the summed shoves of chain_guard; the full model knocks placed '
+                                             'boxes out so)', {}),
     'shortcut': (RRTConfig.shortcut, "LS-RRT: straighten the plan's free-space pusher moves, checked with the "
                                      'model', {}),
     'reuse_plan': (MPCConfig.reuse_plan, 'a replan first tries the rest of the old plan from the new observation '

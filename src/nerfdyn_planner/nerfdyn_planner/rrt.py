@@ -98,6 +98,9 @@ class RRTConfig:
                                           # that box's push went on fully through their contact, summed along
                                           # the path (footprint models): the full model's sparse A sees a
                                           # chain's contact late and under-predicts how far the shoved box goes
+    placed_guard: bool = False            # with chain_guard's summed shoves, a step may not take a box the model
+                                          # keeps in its goal region out of it (footprint models): the full
+                                          # model's chains knock placed boxes out of their regions
     stuck_expansions: int = 256           # stop a search whose first this many expansions all were pruned: the
                                           # tree cannot leave its root (0: never; only the time is saved)
     stuck_pushed_only: bool = False       # a search stopped stuck searches again with the dynamics' pushed_only
@@ -441,22 +444,34 @@ class LatentRRT:
         return bool(self.moving_toward_border(drift.zero_action_centers(parent_state)[None], child_com[None],
                                               pusher)[0])
 
+    def goal_boxes(self, goal_cost: GoalCost, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (m, 2) each object's goal region corners (the whole plane for objects without a goal)."""
+        lo, hi = np.full((m, 2), -np.inf), np.full((m, 2), np.inf)
+        for name, i in goal_cost.index.items():
+            g = self.task.goals[name]
+            lo[i], hi[i] = (g.xmin, g.ymin), (g.xmax, g.ymax)
+        return lo, hi
+
     def chain_shove(self, parent: np.ndarray, child: np.ndarray, pusher: int, radii: np.ndarray | None,
-                    carried: np.ndarray | None = None) -> tuple[bool, np.ndarray]:
-        """``chain_guard`` on the step from centers ``parent`` to ``child`` (m, 2).
+                    carried: np.ndarray | None = None,
+                    goals: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[bool, np.ndarray]:
+        """``chain_guard`` and ``placed_guard`` on the step from centers ``parent`` to ``child`` (m, 2).
 
         A box the step moves (by more than ``free_motion``) that touches another box (their footprint radii,
         (m,), plus ``CHAIN_CONTACT_SLACK``) moves that one on by the part of its motion along their contact
         line the model did not predict it to make; ``carried`` (m, 2) sums these shoves along the path so far
-        (None: none), as small steps of one long push each shove a little. The step is pruned when a box
-        outside the border band at the parent (its center plus what it carried) would lie in the band.
+        (None: none), as small steps of one long push each shove a little. ``chain_guard`` prunes the step
+        when a box outside the border band at the parent (its center plus what it carried) would lie in the
+        band; ``placed_guard`` when a box in its goal region at the parent (so counted) and at the child, as
+        the model predicts it, would lie outside it (``goals``: :meth:`goal_boxes`; None: not checked).
 
-        Returns: (pruned, the child's carried shoves (m, 2)); never pruned when the guard is off or the model
-        gives no footprints.
+        Returns: (pruned, the child's carried shoves (m, 2)); never pruned when both guards are off or the
+        model gives no footprints.
         """
         if carried is None:
             carried = np.zeros_like(parent)
-        if not self.cfg.chain_guard or radii is None:
+        cfg = self.cfg
+        if not (cfg.chain_guard or cfg.placed_guard) or radii is None:
             return False, carried
         motion = child - parent
         moved = np.linalg.norm(motion, axis=1) > self.cfg.free_motion
@@ -475,9 +490,17 @@ class LatentRRT:
                 normal = offset[b] / dist[b]
                 if motion[a] @ normal > 0:                  # a moves into b (not away, not b into a)
                     carry[b] += max(0.0, float((motion[a] - motion[b]) @ normal)) * normal
-        # the model's own prediction is the border rules' to judge: only boxes the guard moved on
-        shoved = outside & (np.abs(carry).sum(1) > 0)
-        pruned = bool((shoved & (_beyond(self.cfg, child + carry, self.cfg.object_margin) > 1e-4)).any())
+        # the model's own prediction is the border rules' and the cost's to judge: only boxes the guard moved on
+        shoved = np.abs(carry).sum(1) > 0
+        pruned = cfg.chain_guard and bool(
+            (shoved & outside & (_beyond(cfg, child + carry, cfg.object_margin) > 1e-4)).any())
+        if cfg.placed_guard and goals is not None and not pruned:
+            lo, hi = goals
+
+            def placed(xy: np.ndarray) -> np.ndarray:
+                return ((xy >= lo) & (xy <= hi)).all(1)
+
+            pruned = bool((shoved & placed(parent + carried) & placed(child) & ~placed(child + carry)).any())
         return pruned, carry
 
     def _border_allowance(self, root_violation: float) -> float:
@@ -577,6 +600,7 @@ class LatentRRT:
         pusher = int(root.pusher)
         root_com = root.com[:, :2].cpu().numpy()
         regions = {i: self.task.goals[name] for name, i in goal_cost.index.items()}
+        goals = self.goal_boxes(goal_cost, len(root_com))
         outside = [i for i, g in regions.items() if not g.contains(root_com[i])]
         if not outside or cfg.push_rollouts == 0:
             return None, 0
@@ -618,7 +642,7 @@ class LatentRRT:
             cost, dist = goal_cost(child_com)
             violation = border_violation(child_com)
             for n, r in enumerate(live):
-                shoved, carried = self.chain_shove(r.com, child_com[n], pusher, radii, r.carried)
+                shoved, carried = self.chain_shove(r.com, child_com[n], pusher, radii, r.carried, goals)
                 if shoved or self._moves_into_band(r.state, r.com, child_com[n], pusher, drift) or \
                         (self._toward_border(violation[n], r.violation, allowance) and
                          not (drift is not None and drift.explains(r.state, violation[n]))):
@@ -764,7 +788,8 @@ class LatentRRT:
         weights[pusher] = cfg.pusher_weight
         # footprints from the model's occupancy at the root (objects keep their shape when pushed)
         footprints = getattr(self.model, 'footprint_radii', None)
-        uses_footprints = cfg.steer > 0 or cfg.push_rollouts > 0 or cfg.chain_guard
+        uses_footprints = cfg.steer > 0 or cfg.push_rollouts > 0 or cfg.chain_guard or cfg.placed_guard
+        goals = self.goal_boxes(goal_cost, m)
         radii = footprints(root) if footprints is not None and uses_footprints else None
 
         def border_violation(c: np.ndarray) -> np.ndarray:
@@ -786,7 +811,7 @@ class LatentRRT:
                 return False
             if self._moves_into_band(states[par], com[par], c, pusher, drift):
                 return False
-            shoved, carried[N] = self.chain_shove(com[par], c, pusher, radii, carried[par])
+            shoved, carried[N] = self.chain_shove(com[par], c, pusher, radii, carried[par], goals)
             if shoved:
                 return False
             violation[N], com[N], parent[N], actions[N], depth[N] = v, c, par, act, depth[par] + 1

@@ -77,13 +77,13 @@ def test_planner_options_reach_their_configs():
         ['--tracking-pusher-weight', '0.2', '--action-noise', '0.3', '--replan-threshold', '0.03',
          '--contact-tolerance', '0.01', '--no-shortcut', '--plans-per-box', '4', '--max-failed-executions', '10',
          '--task-seconds-per-box', '60', '--box-order', 'nearest_first', '--border-slack', '0.01', '--push-detour',
-         '--chain-guard', '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005',
+         '--chain-guard', '--placed-guard', '--inference-dilation', '1', '--pushed-only', '--border-replan', '0.005',
          '--adjacency', 'once', '--still-distance', '0.001', '--dilate-moved-only'])
     mpc = MPCConfig(**plan_benchmark._given(args, *plan_benchmark.MPC_OPTIONS))
     rrt = RRTConfig(**plan_benchmark._given(args, *plan_benchmark.RRT_OPTIONS))
     assert (mpc.pusher_weight, mpc.action_noise, mpc.replan_threshold, mpc.border_replan) == (0.2, 0.3, 0.03, 0.005)
     assert (rrt.contact_tolerance, rrt.shortcut, rrt.pusher_weight) == (0.01, False, RRTConfig().pusher_weight)
-    assert rrt.border_slack == 0.01 and rrt.push_detour and rrt.chain_guard
+    assert rrt.border_slack == 0.01 and rrt.push_detour and rrt.chain_guard and rrt.placed_guard
     assert plan_benchmark._given(args, *plan_benchmark.SESSION_OPTIONS) == {'box_order': 'nearest_first'}
     # the command line a merged table prints for a run parses back to the same options
     again = plan_benchmark.build_parser().parse_args(plan_benchmark._argv_of(vars(args)))

@@ -64,11 +64,12 @@ def test_settings_from_parameters():
     assert s.rrt.border_slack == RRTConfig().border_slack                         # optional: the default
     changed = settings_from_parameters({**PARAMS, 'border_slack': 0.004, 'border_drift': True,
                                         'stuck_pushed_only': True, 'moving_margin': 0.01, 'push_detour': True,
-                                        'chain_guard': True}).rrt
+                                        'chain_guard': True, 'placed_guard': True}).rrt
     assert (changed.border_slack, changed.border_drift, changed.stuck_pushed_only) == (0.004, True, True)
     assert changed.moving_margin == 0.01 and s.rrt.moving_margin == 0.0
     assert changed.push_detour and not s.rrt.push_detour
     assert changed.chain_guard and not s.rrt.chain_guard
+    assert changed.placed_guard and not s.rrt.placed_guard
     b = settings_from_parameters({**PARAMS, 'pushes_per_box': 40, 'plans_per_box': 4, 'max_task_seconds': 600,
                                   'max_failed_executions': 10})
     assert b.budget == BudgetConfig(pushes_per_box=40, plans_per_box=4, max_task_seconds=600.0)

@@ -917,11 +917,40 @@ def test_chain_guard_prunes_a_step_that_shoves_a_box_into_the_band():
     assert not off.chain_shove(parent, child, 0, radii)[0]
 
 
-def _flagged_steps(rrt: LatentRRT, com_path: np.ndarray, radii: np.ndarray) -> int:
-    """How many steps of a path ``rrt``'s chain guard prunes, its carried shoves summed along the path."""
+def test_placed_guard_prunes_a_step_that_shoves_a_placed_box_out_of_its_region():
+    """Yellow rests in its region, 1 cm inside its top edge, far from the border band; blue is pushed 4 cm up
+    into it. Shoved on by what the model did not predict it to move, yellow would leave its region: pruned
+    with placed_guard, not with chain_guard alone. Predicted to go along, predicted out already (the cost's
+    to judge), not in its region at the parent, no goals given or the guard off: not pruned."""
+    task = Task({'blue': GoalRegion('blue', -0.05, 0.05, 0.05, 0.12),
+                 'yellow': GoalRegion('yellow', -0.05, -0.05, 0.05, 0.01)})
+    rrt = LatentRRT(_FootprintToy(), task, NAMES, RRTConfig(placed_guard=True))
+    goals = rrt.goal_boxes(GoalCost(task, (1, 2, 3), NAMES), 3)
+    assert np.isinf(goals[0][0]).all() and goals[1][2] == pytest.approx([0.05, 0.01])
+    radii = np.array([0.015, 0.025, 0.025])
+    parent = np.array([[0.0, -0.15], [0.0, -0.08], [0.0, 0.0]])
+    child = parent + [[0.0, 0.04], [0.0, 0.04], [0.0, 0.0]]             # blue 4 cm below yellow: touching
+    assert rrt.chain_shove(parent, child, 0, radii, None, goals)[0]
+    band_only = LatentRRT(_FootprintToy(), task, NAMES, RRTConfig(chain_guard=True))
+    assert not band_only.chain_shove(parent, child, 0, radii, None, goals)[0]
+    along = child + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.04]]               # predicted out: not the guard's
+    assert not rrt.chain_shove(parent, along, 0, radii, None, goals)[0]
+    small = parent + [[0.0, 0.005], [0.0, 0.005], [0.0, 0.0]]           # 5 mm unpredicted: still inside
+    small[1, 1] = -0.045
+    assert not rrt.chain_shove(small - [[0, 0.005], [0, 0.005], [0, 0]], small, 0, radii, None, goals)[0]
+    out = parent + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.02]]                # yellow not placed at the parent
+    assert not rrt.chain_shove(out, out + (child - parent), 0, radii, None, goals)[0]
+    assert not rrt.chain_shove(parent, child, 0, radii)[0]
+    off = LatentRRT(_FootprintToy(), task, NAMES, RRTConfig())
+    assert not off.chain_shove(parent, child, 0, radii, None, goals)[0]
+
+
+def _flagged_steps(rrt: LatentRRT, com_path: np.ndarray, radii: np.ndarray,
+                   goals: tuple[np.ndarray, np.ndarray] | None = None) -> int:
+    """How many steps of a path ``rrt``'s chain and placed guards prune, shoves summed along the path."""
     flagged, carried = 0, None
     for a, b in pairwise(com_path):
-        pruned, carried = rrt.chain_shove(a, b, 0, radii, carried)
+        pruned, carried = rrt.chain_shove(a, b, 0, radii, carried, goals)
         flagged += pruned
     return flagged
 
@@ -963,4 +992,25 @@ def test_plans_with_the_chain_guard_never_shove_a_box_into_the_band():
         assert result.solved
         flagged[guard] = _flagged_steps(LatentRRT(model, task, NAMES, replace(cfg, chain_guard=True)),
                                         result.com_path, radii)
+    assert flagged[False] > 0 and flagged[True] == 0
+
+
+def test_plans_with_the_placed_guard_never_shove_a_placed_box_out():
+    """Yellow rests in its region on blue's straight way to its own: pushed straight, blue runs through
+    yellow's footprint, which the model (no disc–disc contact) leaves in place until the pusher reaches it.
+    Without the guard the search ends on such a path, unsolved; with placed_guard it goes round yellow and
+    solves the task, and no step of its plan would shove yellow out of its region."""
+    model = _FootprintToy()
+    root = _state((0.0, -0.17), (0.0, -0.1), (0.0, -0.02))
+    task = Task({'blue': GoalRegion('blue', -0.04, 0.04, 0.04, 0.12),
+                 'yellow': GoalRegion('yellow', -0.05, -0.06, 0.05, 0.0)})
+    radii = model.footprint_radii(root)
+    flagged = {}
+    for guard in (False, True):
+        cfg = RRTConfig(max_samples=3000, max_seconds=30, seed=0, steer=0.5, push_rollouts=2, placed_guard=guard)
+        result = LatentRRT(model, task, NAMES, cfg).plan(root)
+        assert result.solved == guard
+        judge = LatentRRT(model, task, NAMES, replace(cfg, placed_guard=True))
+        flagged[guard] = _flagged_steps(judge, result.com_path, radii,
+                                        judge.goal_boxes(GoalCost(task, (1, 2, 3), NAMES), 3))
     assert flagged[False] > 0 and flagged[True] == 0
