@@ -9,7 +9,8 @@ border*: outside their goal region with the true center past the planner's borde
 back inwards, so such a box is lost to straight pushes, and the plans made from then on find nothing.
 For each such box it gives the step its true center first crossed the margin and whether the pusher was
 then touching that box (the box was pushed there) or another one (the box was pushed there by a
-neighbour: a chain the model did not predict).
+neighbour: a chain the model did not predict). It also lists the *knock-outs*: every step at which a box
+whose true center was in its goal region left it, with who pushed it out, read the same way.
 
 Reads only the JSON; no model or simulator. Writes JSON and markdown next to ``--out``.
 
@@ -45,28 +46,48 @@ def _past(xy, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.any(p < lo) or np.any(p > hi))
 
 
+def _pushed_by(before: dict, name: str) -> str:
+    """Who moved box ``name`` in the step after trace entry ``before``: 'pusher' (the pusher's nearest box,
+    within TOUCH), 'chain (BOX)' (the pusher touching BOX instead) or 'slid' (touching none)."""
+    pusher = np.asarray(before['pusher'])
+    gaps = {k: float(np.linalg.norm(np.asarray(v) - pusher)) for k, v in before['true_centers'].items()}
+    nearest = min(gaps, key=gaps.get)
+    if gaps[nearest] >= TOUCH:
+        return 'slid'
+    return 'pusher' if nearest == name else f'chain ({nearest})'
+
+
+def knock_outs(trace: list[dict], regions: dict[str, GoalRegion]) -> list[dict]:
+    """Every step at which a box whose true center was in its goal region left it, and who pushed it."""
+    out = []
+    for i in range(1, len(trace)):
+        before, after = trace[i - 1]['true_centers'], trace[i]['true_centers']
+        for name, region in regions.items():
+            if name in before and name in after and region.contains(before[name]) and \
+                    not region.contains(after[name]):
+                out.append({'box': name, 'step': i, 'pushed_by': _pushed_by(trace[i - 1], name)})
+    return out
+
+
 def read_task(task: dict, lo: np.ndarray, hi: np.ndarray) -> dict:
     """The failure reading of one task record with a trace (see the module docstring)."""
-    trace, goals = task['trace'], task['goals']
+    trace = task['trace']
+    regions = {name: GoalRegion(name, **region) for name, region in task['goals'].items()}
     empty = [i for i, e in enumerate(trace) if e['reason'] == EMPTY_PLAN]
     last = trace[-1]['true_centers']
     border = []
-    for name, region in goals.items():
-        if name not in last or GoalRegion(name, **region).contains(last[name]) or not _past(last[name], lo, hi):
+    for name, region in regions.items():
+        if name not in last or region.contains(last[name]) or not _past(last[name], lo, hi):
             continue
         crossed = next(i for i, e in enumerate(trace) if _past(e['true_centers'][name], lo, hi))
-        before = trace[max(crossed - 1, 0)]
-        pusher = np.asarray(before['pusher'])
-        gaps = {k: float(np.linalg.norm(np.asarray(v) - pusher)) for k, v in before['true_centers'].items()}
-        nearest = min(gaps, key=gaps.get)
-        by = 'pusher' if nearest == name and gaps[name] < TOUCH else \
-            (f'chain ({nearest})' if gaps[nearest] < TOUCH else 'slid')
-        border.append({'box': name, 'crossed_at_step': crossed, 'pushed_by': by,
+        border.append({'box': name, 'crossed_at_step': crossed,
+                       'pushed_by': _pushed_by(trace[max(crossed - 1, 0)], name),
                        'true_center': [round(float(v), 4) for v in last[name]]})
     return {'config': task['config'], 'objects': task['objects'], 'seed': task['seed'], 'end': task['end'],
             'reason': task['reason'], 'boxes_placed': task['boxes_placed'], 'pushes': task['pushes'],
             'plans': task['replans'], 'empty_plans': len(empty),
-            'first_empty_plan_step': empty[0] if empty else None, 'steps': len(trace), 'border_boxes': border}
+            'first_empty_plan_step': empty[0] if empty else None, 'steps': len(trace), 'border_boxes': border,
+            'knock_outs': knock_outs(trace, regions)}
 
 
 def cause(reading: dict) -> str:
@@ -82,15 +103,25 @@ def markdown(readings: list[dict], source: str, margin: float) -> str:
     lines = [f'Failed tasks of `{source}` (border: outside its region, center past the {margin * 100:g} cm '
              'border margin at the end; "pushed by": who was touching the box in the step it crossed)', '',
              '| config | boxes | seed | end | placed | pushes | plans (found nothing) | border boxes (crossed at '
-             'step, pushed by) |', '|---|---|---|---|---|---|---|---|']
+             'step, pushed by) | knock-outs (pusher / chain / slid) |', '|---|---|---|---|---|---|---|---|---|']
     for r in readings:
         boxes = ', '.join(f"{b['box']} ({b['crossed_at_step']}, {b['pushed_by']})" for b in r['border_boxes']) or '-'
         lines.append(f"| {r['config']} | {r['objects']} | {r['seed']} | {r['end']} | {r['boxes_placed']} | "
-                     f"{r['pushes']} | {r['plans']} ({r['empty_plans']}) | {boxes} |")
+                     f"{r['pushes']} | {r['plans']} ({r['empty_plans']}) | {boxes} | {_knock_counts(r)} |")
     counts = Counter((r['config'], r['objects'], cause(r)) for r in readings)
     lines += ['', '| config | boxes | cause | failed tasks |', '|---|---|---|---|']
     lines += [f'| {c} | {n} | {k} | {v} |' for (c, n, k), v in sorted(counts.items())]
+    knocks = Counter()
+    for r in readings:
+        knocks.update((r['config'], r['objects'], k['pushed_by'].split(' ')[0]) for k in r['knock_outs'])
+    lines += ['', '| config | boxes | placed box knocked out by | times (failed tasks) |', '|---|---|---|---|']
+    lines += [f'| {c} | {n} | {k} | {v} |' for (c, n, k), v in sorted(knocks.items())]
     return '\n'.join(lines) + '\n'
+
+
+def _knock_counts(reading: dict) -> str:
+    by = Counter(k['pushed_by'].split(' ')[0] for k in reading['knock_outs'])
+    return f"{by['pusher']} / {by['chain']} / {by['slid']}"
 
 
 @stops_cleanly('failure_causes')

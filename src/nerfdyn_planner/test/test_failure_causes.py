@@ -61,3 +61,23 @@ def test_a_box_pushed_out_by_the_pusher_itself_and_a_box_inside_its_region_at_th
     task['goals']['red'] = {'xmin': -0.18, 'ymin': 0.05, 'xmax': -0.1, 'ymax': 0.13}   # reaches past the margin
     inside = fc.read_task(task, lo, hi)
     assert inside['border_boxes'] == [] and fc.cause(inside) == 'push_budget'
+
+
+def test_knock_outs_are_the_steps_a_placed_box_leaves_its_region(tmp_path):
+    """Blue rests in its region; the pusher pushes red into it and it leaves (a chain), comes back (not a
+    knock-out), then leaves again with no box near the pusher (slid)."""
+    fc = _load()
+    trace = [_step('replanned', None, [-0.1, 0.04], {'red': [-0.05, 0.04], 'blue': [0.01, 0.04]}),
+             _step('executing', None, [-0.08, 0.04], {'red': [-0.03, 0.04], 'blue': [-0.01, 0.04]}),
+             _step('executing', None, [-0.05, 0.04], {'red': [-0.03, 0.1], 'blue': [-0.01, 0.04]}),
+             _step('executing', None, [-0.15, -0.15], {'red': [-0.03, 0.1], 'blue': [0.01, 0.04]}),
+             _step('executing', None, [-0.15, -0.15], {'red': [-0.03, 0.1], 'blue': [0.09, 0.04]})]
+    task = _task(trace, end='push_budget')
+    regions = {k: fc.GoalRegion(k, **v) for k, v in task['goals'].items()}
+    assert fc.knock_outs(trace, regions) == [{'box': 'blue', 'step': 1, 'pushed_by': 'chain (red)'},
+                                             {'box': 'blue', 'step': 4, 'pushed_by': 'slid'}]
+    run = tmp_path / 'plan_benchmark.json'
+    run.write_text(json.dumps({'tasks': [task]}))
+    assert fc.main([str(run), '--out', str(tmp_path / 'causes')]) == 0
+    md = (tmp_path / 'causes.md').read_text()
+    assert '| 0 / 1 / 1 |' in md and '| full | 2 | chain | 1 |' in md and '| full | 2 | slid | 1 |' in md
