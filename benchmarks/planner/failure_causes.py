@@ -113,14 +113,19 @@ def markdown(readings: list[dict], source: str, margin: float) -> str:
     lines += [f'| {c} | {n} | {k} | {v} |' for (c, n, k), v in sorted(counts.items())]
     knocks = Counter()
     for r in readings:
-        knocks.update((r['config'], r['objects'], k['pushed_by'].split(' ')[0]) for k in r['knock_outs'])
+        knocks.update((r['config'], r['objects'], _kind(k)) for k in r['knock_outs'])
     lines += ['', '| config | boxes | placed box knocked out by | times (failed tasks) |', '|---|---|---|---|']
     lines += [f'| {c} | {n} | {k} | {v} |' for (c, n, k), v in sorted(knocks.items())]
     return '\n'.join(lines) + '\n'
 
 
+def _kind(knock_out: dict) -> str:
+    """'pusher', 'chain' or 'slid': a knock-out's pushed_by without the chain's box."""
+    return knock_out['pushed_by'].split(' ')[0]
+
+
 def _knock_counts(reading: dict) -> str:
-    by = Counter(k['pushed_by'].split(' ')[0] for k in reading['knock_outs'])
+    by = Counter(_kind(k) for k in reading['knock_outs'])
     return f"{by['pusher']} / {by['chain']} / {by['slid']}"
 
 

@@ -474,12 +474,12 @@ class LatentRRT:
         if not (cfg.chain_guard or cfg.placed_guard) or radii is None:
             return False, carried
         motion = child - parent
-        moved = np.linalg.norm(motion, axis=1) > self.cfg.free_motion
+        moved = np.linalg.norm(motion, axis=1) > cfg.free_motion
         moved[pusher] = False
         if not moved.any():
             return False, carried
         carry = carried.copy()
-        outside = _beyond(self.cfg, parent + carried, self.cfg.object_margin) <= 0
+        outside = _beyond(cfg, parent + carried, cfg.object_margin) <= 0
         outside[pusher] = False
         for a in np.flatnonzero(moved):
             offset = child - child[a]
@@ -600,10 +600,10 @@ class LatentRRT:
         pusher = int(root.pusher)
         root_com = root.com[:, :2].cpu().numpy()
         regions = {i: self.task.goals[name] for name, i in goal_cost.index.items()}
-        goals = self.goal_boxes(goal_cost, len(root_com))
         outside = [i for i, g in regions.items() if not g.contains(root_com[i])]
         if not outside or cfg.push_rollouts == 0:
             return None, 0
+        goals = self.goal_boxes(goal_cost, len(root_com))
         orders = list(itertools.permutations(outside))
         rng.shuffle(orders)
         root_violation = float(border_violation(root_com[None])[0])
